@@ -1,0 +1,202 @@
+"""Elastic snap-fit clip fixtures: their catalogue and their MJCF.
+
+Every clip is described in its own object frame, the paper's: x along the cable,
+y the insertion direction, z the opening (actuation) axis; the origin is the
+centre of the opening's throat. A clip is
+
+- one or two compliant fingers hinged at the rear (torsion springs), converging
+  towards the front to a throat narrower than the cable, with a flared lip in
+  front that guides the cable into the throat;
+- a pocket behind the throat, taller than the cable, into which the cable snaps
+  once it has passed the throat (the fingers spring back: the force drops);
+- a base below, whose front face blocks a cable that arrives too low, and a
+  rigid lower lip (C type) or a second compliant finger (U type);
+- a rear wall behind the pocket, which a cable pushed on after insertion hits.
+
+Too high, the cable passes over the clip; too low, the base blocks it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from common.errors import ConfigError
+
+ClipKind = Literal["C", "U"]
+
+# Collision bits shared by every environment geom (board, clips): they touch
+# the cable (bit 4) and the robots (bit 2), never one another.
+ENV_CONTYPE = 1
+ENV_CONAFFINITY = 0
+
+FINGER_THICKNESS_M = 0.0012
+FLARE_LENGTH_Y_M = 0.004  # how far the flare reaches in front of the throat
+FLARE_RISE_Z_M = 0.003  # how far the flare opens out over its length
+FINGER_RANGE_RAD = 0.6  # hinge travel: a finger cannot fold back into the clip
+REAR_WALL_THICKNESS_M = 0.004
+LIP_DEPTH_M = 0.002
+CLIP_FRICTION = 0.3
+
+
+def _positive(name: str, value: float) -> None:
+    if not (value > 0.0 and math.isfinite(value)):
+        raise ConfigError(name, value, "must be finite and > 0")
+
+
+@dataclass(frozen=True)
+class ClipSpec:
+    """Geometry and compliance of one clip type.
+
+    Attributes:
+        name: catalogue name, e.g. "C1".
+        kind: "C" (one compliant upper finger, rigid lower lip) or "U" (two
+            compliant fingers).
+        throat_gap_m: opening at the throat [m]; narrower than the cable.
+        pocket_half_height_m: half height of the pocket behind the throat [m].
+        finger_length_m: hinge-to-throat distance along y [m]; the rear wall
+            stands here.
+        half_width_m: half the clip's extent along the cable (x) [m].
+        hinge_stiffness_nm_rad: torsion spring of each finger [Nm/rad].
+        opening_height_m: height of the throat centre above the board [m].
+        rear_gap_m: free travel of the pocket behind the hinges, up to the rear
+            wall [m].
+    """
+
+    name: str
+    kind: ClipKind
+    throat_gap_m: float
+    pocket_half_height_m: float
+    finger_length_m: float
+    half_width_m: float
+    hinge_stiffness_nm_rad: float
+    opening_height_m: float = 0.03
+    rear_gap_m: float = 0.010
+
+    def __post_init__(self) -> None:
+        _positive("throat_gap_m", self.throat_gap_m)
+        _positive("finger_length_m", self.finger_length_m)
+        _positive("half_width_m", self.half_width_m)
+        _positive("hinge_stiffness_nm_rad", self.hinge_stiffness_nm_rad)
+        if self.kind not in ("C", "U"):
+            raise ConfigError("kind", self.kind, "must be one of 'C', 'U'")
+        if self.pocket_half_height_m <= self.throat_gap_m / 2:
+            raise ConfigError(
+                "pocket_half_height_m",
+                self.pocket_half_height_m,
+                f"must be > throat_gap_m / 2 = {self.throat_gap_m / 2}",
+            )
+        if self.opening_height_m <= self.pocket_half_height_m + 0.002:
+            raise ConfigError(
+                "opening_height_m",
+                self.opening_height_m,
+                f"must be > pocket_half_height_m + 2 mm = {self.pocket_half_height_m + 0.002}",
+            )
+
+    @property
+    def rear_wall_y_m(self) -> float:
+        """Front face of the rear wall along y [m]."""
+        return self.finger_length_m + self.rear_gap_m
+
+    @property
+    def top_z_m(self) -> float:
+        """Highest point of the clip above the throat centre [m]."""
+        return self.pocket_half_height_m + FINGER_THICKNESS_M + 0.001
+
+
+# The catalogue. Sizes follow the paper's figure qualitatively: C2 is the
+# largest C clip, C3 the smallest, U1 a symmetric two-finger clip. Stiffnesses
+# are chosen so that the snap-in force of the M cable lies between the contact
+# MP's 6 N push and the insertion MP's 20 N (the paper's f_push < max f_c < F_push).
+CLIP_CATALOGUE: dict[str, ClipSpec] = {
+    "C1": ClipSpec("C1", "C", 0.004, 0.0055, 0.012, 0.006, 0.4),
+    "C2": ClipSpec("C2", "C", 0.005, 0.0060, 0.014, 0.007, 0.6),
+    "C3": ClipSpec("C3", "C", 0.004, 0.0055, 0.010, 0.005, 0.35),
+    "U1": ClipSpec("U1", "U", 0.004, 0.0055, 0.012, 0.006, 1.0),
+}
+
+
+def clip_spec(name: str) -> ClipSpec:
+    """The catalogue entry ``name``, or a ConfigError listing the valid names."""
+    try:
+        return CLIP_CATALOGUE[name]
+    except KeyError:
+        raise ConfigError("clip", name, f"must be one of {sorted(CLIP_CATALOGUE)}") from None
+
+
+def _finger_xml(fixture: str, spec: ClipSpec, side: Literal["upper", "lower"]) -> str:
+    """One hinged finger: a plate from the hinge to the throat and a flare."""
+    sign = 1.0 if side == "upper" else -1.0
+    hinge_y = spec.finger_length_m
+    hinge_z = sign * spec.pocket_half_height_m
+    throat_z = sign * spec.throat_gap_m / 2
+    dy, dz = -hinge_y, throat_z - hinge_z
+    plate_len = math.hypot(dy, dz)
+    plate_ang = math.atan2(dz, dy) + math.pi  # box long axis along +y, pointing back
+    fdy, fdz = -FLARE_LENGTH_Y_M, sign * FLARE_RISE_Z_M
+    flare_len = math.hypot(fdy, fdz)
+    flare_ang = math.atan2(fdz, fdy) + math.pi
+    t = FINGER_THICKNESS_M
+    k = spec.hinge_stiffness_nm_rad
+    name = f"{fixture}_{side}"
+    # The plate surface that touches the cable is the inner one: offset the
+    # box centre outwards by half its thickness.
+    return f"""
+      <body name="{name}" pos="0 {hinge_y:.6g} {hinge_z:.6g}">
+        <joint name="{name}_hinge" type="hinge" axis="1 0 0" stiffness="{k:.6g}"
+               damping="{0.01 * k:.6g}" armature="1e-6"
+               range="{-FINGER_RANGE_RAD if side == 'upper' else -FINGER_RANGE_RAD:.3g} {FINGER_RANGE_RAD:.3g}"/>
+        <geom name="{name}_plate" type="box" size="{spec.half_width_m:.6g} {plate_len / 2:.6g} {t / 2:.6g}"
+              pos="0 {dy / 2:.6g} {dz / 2 + sign * t / 2:.6g}" euler="{plate_ang:.6g} 0 0" mass="0.002"/>
+        <geom name="{name}_flare" type="box" size="{spec.half_width_m:.6g} {flare_len / 2:.6g} {t / 2:.6g}"
+              pos="0 {dy + fdy / 2:.6g} {dz + fdz / 2 + sign * t / 2:.6g}" euler="{flare_ang:.6g} 0 0"
+              mass="0.001"/>
+      </body>"""
+
+
+def clip_body_xml(fixture: str, spec: ClipSpec, pos: tuple[float, float, float], yaw_rad: float) -> str:
+    """MJCF ``<body>`` of one clip placed with its throat centre at ``pos`` (world).
+
+    Geoms are named ``<fixture>_base``, ``_lip`` (C only), ``_rear``,
+    ``_upper_plate``, ``_upper_flare`` (and ``_lower_*`` for U); the clip body
+    itself is named ``<fixture>`` and carries the object frame.
+    """
+    w = spec.half_width_m
+    depth = spec.rear_wall_y_m + REAR_WALL_THICKNESS_M
+    h = spec.opening_height_m
+    p = spec.pocket_half_height_m
+    parts = [
+        # Base: from the board up to the pocket floor.
+        f'<geom name="{fixture}_base" type="box" size="{w:.6g} {depth / 2:.6g} {(h - p) / 2:.6g}" '
+        f'pos="0 {depth / 2:.6g} {-(h + p) / 2:.6g}"/>',
+        f'<geom name="{fixture}_rear" type="box" size="{w:.6g} {REAR_WALL_THICKNESS_M / 2:.6g} '
+        f'{p + FINGER_THICKNESS_M:.6g}" pos="0 {spec.rear_wall_y_m + REAR_WALL_THICKNESS_M / 2:.6g} 0"/>',
+        _finger_xml(fixture, spec, "upper"),
+    ]
+    if spec.kind == "C":
+        # Rigid lower lip at the front: its top edge is the throat's lower side.
+        lip_h = h - spec.throat_gap_m / 2
+        parts.append(
+            f'<geom name="{fixture}_lip" type="box" size="{w:.6g} {LIP_DEPTH_M / 2:.6g} {lip_h / 2:.6g}" '
+            f'pos="0 {LIP_DEPTH_M / 2:.6g} {-(h + spec.throat_gap_m / 2) / 2:.6g}"/>'
+        )
+    else:
+        parts.append(_finger_xml(fixture, spec, "lower"))
+    x, y, z = pos
+    half = yaw_rad / 2
+    body = "\n      ".join(parts)
+    return f"""
+    <body name="{fixture}" pos="{x:.6g} {y:.6g} {z:.6g}" quat="{math.cos(half):.9g} 0 0 {math.sin(half):.9g}"
+          childclass="clipfix_env">
+      {body}
+    </body>"""
+
+
+def env_default_xml() -> str:
+    """The ``<default class="clipfix_env">`` shared by the board and the clips."""
+    return f"""
+    <default class="clipfix_env">
+      <geom contype="{ENV_CONTYPE}" conaffinity="{ENV_CONAFFINITY}" friction="{CLIP_FRICTION} 0.005 0.0001"
+            solref="0.004 1" rgba="0.15 0.15 0.17 1"/>
+    </default>"""

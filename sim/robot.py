@@ -1,0 +1,229 @@
+"""The robot side of the FCI split: each arm's 1 kHz Cartesian impedance loop.
+
+An ``ArmController`` holds the MP set-point in force, checks every incoming
+command against the cell's limits (a refused command leaves the last valid
+set-point in force), evaluates the feed-forward profile every tick, and turns
+the set-point into joint torques with the impedance law of ``sim.impedance``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.messages import MPCommand
+from common.profiles import PROFILES, profile_fraction
+from sim.impedance import ImpedanceSetpoint, joint_torques, task_wrench
+
+# Limits a command must respect; a real cell refuses what is outside them.
+MAX_STIFFNESS_N_M = 4000.0
+MAX_ROT_STIFFNESS_NM_RAD = 300.0
+MAX_FORCE_N = 30.0  # per arm, norm of the constant plus the profile's peak
+MAX_SPEED_M_S = 0.3
+MAX_DAMPING_RATIO = 2.0
+MAX_RISE_TIME_S = 30.0
+MIN_RISE_TIME_S = 0.01
+PANDA_REACH_M = 0.855
+QUAT_NORM_TOLERANCE = 1e-3
+# How far the velocity-integrated target may run ahead of the hand [m]: the
+# set-point stops there instead of winding up against an obstacle.
+MAX_TARGET_LEAD_M = 0.05
+
+# The hold set-point: stiff, critically damped, no feed-forward.
+HOLD_STIFFNESS_N_M = 2000.0
+HOLD_ROT_STIFFNESS_NM_RAD = 100.0
+
+# A parallel gripper is symmetric under a half turn about its z axis.
+_FLIP_Z = np.diag([-1.0, -1.0, 1.0])
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """Why a command was refused: the field and the rule it broke."""
+
+    field: str
+    reason: str
+
+
+def quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix (3, 3) of a unit quaternion [w, x, y, z]."""
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def check_command(cmd: MPCommand, base_pos_m: np.ndarray) -> list[Rejection]:
+    """Every limit ``cmd`` breaks (empty if it may be applied)."""
+    out: list[Rejection] = []
+
+    def bound(name: str, values: np.ndarray, lo: float, hi: float, unit: str) -> None:
+        v = np.atleast_1d(values)
+        if np.any(v < lo) or np.any(v > hi):
+            out.append(Rejection(name, f"{v.tolist()} outside [{lo}, {hi}] {unit}"))
+
+    bound("stiffness_n_m", cmd.stiffness_n_m, 0.0, MAX_STIFFNESS_N_M, "N/m")
+    bound("rot_stiffness_nm_rad", cmd.rot_stiffness_nm_rad, 0.0, MAX_ROT_STIFFNESS_NM_RAD, "Nm/rad")
+    bound("damping_ratio", np.array(cmd.damping_ratio), 0.0, MAX_DAMPING_RATIO, "")
+    speed = float(np.linalg.norm(cmd.velocity_m_s))
+    if speed > MAX_SPEED_M_S:
+        out.append(Rejection("velocity_m_s", f"speed {speed:.3g} m/s above {MAX_SPEED_M_S} m/s"))
+    peak = np.array(cmd.force_n, dtype=float)
+    peak[cmd.profile_axis] += cmd.profile_f_max_n
+    if float(np.linalg.norm(peak)) > MAX_FORCE_N or float(np.linalg.norm(cmd.force_n)) > MAX_FORCE_N:
+        out.append(Rejection("force_n", f"peak feed-forward force above {MAX_FORCE_N} N"))
+    if cmd.profile not in PROFILES:
+        out.append(Rejection("profile", f"{cmd.profile!r} is not one of {PROFILES}"))
+    elif cmd.profile != "constant" and not MIN_RISE_TIME_S <= cmd.profile_t_rise_s <= MAX_RISE_TIME_S:
+        out.append(
+            Rejection(
+                "profile_t_rise_s",
+                f"{cmd.profile_t_rise_s} outside [{MIN_RISE_TIME_S}, {MAX_RISE_TIME_S}] s",
+            )
+        )
+    for name in ("frame_quat_wxyz", "target_quat_wxyz"):
+        n = float(np.linalg.norm(getattr(cmd, name)))
+        if abs(n - 1.0) > QUAT_NORM_TOLERANCE:
+            out.append(Rejection(name, f"norm {n:.6g} is not 1"))
+    if not out:
+        target = cmd.frame_pos_m + quat_to_mat(cmd.frame_quat_wxyz) @ cmd.target_pos_m
+        reach = float(np.linalg.norm(target - base_pos_m))
+        if reach > PANDA_REACH_M:
+            out.append(Rejection("target_pos_m", f"{reach:.3f} m from the base, beyond {PANDA_REACH_M} m"))
+    return out
+
+
+class ArmController:
+    """One arm's 1 kHz loop state.
+
+    Args:
+        base_pos_m: (3,) the arm's base position (for the reach check).
+        q_rest: (7,) nullspace rest posture [rad].
+    """
+
+    def __init__(self, base_pos_m: np.ndarray, q_rest: np.ndarray) -> None:
+        self.base_pos_m = np.asarray(base_pos_m, dtype=float)
+        self.q_rest = np.asarray(q_rest, dtype=float).copy()
+        self.cmd: MPCommand | None = None
+        self.mp_id = 0
+        self.commander = ""
+        self._sp: ImpedanceSetpoint | None = None
+        self._t0 = 0.0
+        self._frame_rot = np.eye(3)
+        self._target = np.zeros(3)
+        self._ff_world = np.zeros(6)
+
+    # ------------------------------------------------------------- set-points
+    def hold(self, pos_m: np.ndarray, rot: np.ndarray) -> None:
+        """Stop pushing and hold the current pose (no feed-forward, stiff)."""
+        self.cmd = None
+        self.mp_id = 0
+        self._frame_rot = np.eye(3)
+        self._target = np.asarray(pos_m, dtype=float).copy()
+        self._sp = ImpedanceSetpoint(
+            pos_m=self._target,
+            rot=np.asarray(rot, dtype=float).copy(),
+            frame_rot=self._frame_rot,
+            stiffness_n_m=np.full(3, HOLD_STIFFNESS_N_M),
+            rot_stiffness_nm_rad=np.full(3, HOLD_ROT_STIFFNESS_NM_RAD),
+            damping_ratio=1.0,
+            force_world_n=np.zeros(3),
+        )
+
+    @property
+    def holding(self) -> bool:
+        return self.cmd is None
+
+    def accept(self, cmd: MPCommand, now_s: float, rot_now: np.ndarray) -> list[Rejection]:
+        """Apply ``cmd`` from now on, or return why not (the old set-point stays)."""
+        problems = check_command(cmd, self.base_pos_m)
+        if problems:
+            return problems
+        frame_rot = quat_to_mat(cmd.frame_quat_wxyz)
+        target_rot = frame_rot @ quat_to_mat(cmd.target_quat_wxyz)
+        # Of the two equivalent grasps, aim for the one nearer the hand now.
+        flipped = target_rot @ _FLIP_Z
+        if np.trace(flipped.T @ rot_now) > np.trace(target_rot.T @ rot_now):
+            target_rot = flipped
+        self.cmd = cmd
+        self.mp_id = cmd.mp_id
+        self.commander = cmd.commander
+        self._t0 = now_s
+        self._frame_rot = frame_rot
+        self._target = cmd.frame_pos_m + frame_rot @ cmd.target_pos_m
+        self._sp = ImpedanceSetpoint(
+            pos_m=self._target,
+            rot=target_rot,
+            frame_rot=frame_rot,
+            stiffness_n_m=np.asarray(cmd.stiffness_n_m, dtype=float),
+            rot_stiffness_nm_rad=np.asarray(cmd.rot_stiffness_nm_rad, dtype=float),
+            damping_ratio=float(cmd.damping_ratio),
+            force_world_n=np.zeros(3),
+        )
+        return []
+
+    # ------------------------------------------------------------------ ticks
+    def feedforward_obj(self, now_s: float) -> np.ndarray:
+        """Feed-forward force (3,) in the object frame at ``now_s`` [N]."""
+        cmd = self.cmd
+        if cmd is None:
+            return np.zeros(3)
+        f = np.array(cmd.force_n, dtype=float)
+        f[cmd.profile_axis] += cmd.profile_f_max_n * profile_fraction(
+            cmd.profile, now_s - self._t0, cmd.profile_t_rise_s
+        )
+        return f
+
+    def torques(
+        self,
+        now_s: float,
+        dt_s: float,
+        q: np.ndarray,
+        dq: np.ndarray,
+        pos_m: np.ndarray,
+        rot: np.ndarray,
+        jac: np.ndarray,
+        bias: np.ndarray,
+    ) -> np.ndarray:
+        """Joint torques (7,) for this tick; also updates ``ff_wrench_world``."""
+        if self._sp is None:
+            self.hold(pos_m, rot)
+        sp = self._sp
+        assert sp is not None
+        cmd = self.cmd
+        if cmd is not None and np.any(cmd.velocity_m_s):
+            step = self._frame_rot @ np.asarray(cmd.velocity_m_s) * dt_s
+            nxt = self._target + step
+            lead = nxt - pos_m
+            if np.linalg.norm(lead) <= MAX_TARGET_LEAD_M or np.dot(lead, step) < 0:
+                self._target = nxt
+        f_world = self._frame_rot @ self.feedforward_obj(now_s)
+        sp = ImpedanceSetpoint(
+            pos_m=self._target,
+            rot=sp.rot,
+            frame_rot=sp.frame_rot,
+            stiffness_n_m=sp.stiffness_n_m,
+            rot_stiffness_nm_rad=sp.rot_stiffness_nm_rad,
+            damping_ratio=sp.damping_ratio,
+            force_world_n=f_world,
+        )
+        self._sp = sp
+        self._ff_world = np.concatenate([f_world, np.zeros(3)])
+        twist = jac @ dq
+        wrench = task_wrench(sp, pos_m, rot, twist)
+        return joint_torques(jac, wrench, q, dq, self.q_rest, bias)
+
+    @property
+    def ff_wrench_world(self) -> np.ndarray:
+        """The feed-forward wrench (6,) applied at the last tick, world frame."""
+        return self._ff_world.copy()
+
+
+def finite_or_none(x: float) -> float | None:
+    return x if math.isfinite(x) else None

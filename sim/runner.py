@@ -1,0 +1,111 @@
+"""One control tick of the whole cell: controllers in, physics, robot state out.
+
+``CellRunner`` is the robot side of the FCI split without any bus: the sim
+server, the physics tests and the benchmark drive the same object.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from common.messages import MPCommand
+from sim.physics import Cell
+from sim.robot import ArmController, Rejection
+
+# control_command_success_rate is taken over this many recent ticks, as
+# libfranka does over its last 100 commands.
+SUCCESS_WINDOW_TICKS = 100
+
+
+@dataclass(frozen=True)
+class ArmSnapshot:
+    """What one arm reports after a tick (libfranka RobotState names)."""
+
+    q_rad: np.ndarray  # (7,)
+    dq_rad_s: np.ndarray  # (7,)
+    tau_J_Nm: np.ndarray  # (7,)
+    O_T_EE: np.ndarray  # (4, 4)
+    O_dP_EE: np.ndarray  # (6,)
+    O_F_ext_hat_K: np.ndarray  # (6,)
+    O_F_ff_K: np.ndarray  # (6,)
+    control_command_success_rate: float
+    mp_id: int
+    grasping: bool
+
+
+class CellRunner:
+    """Drives a ``Cell`` one control period at a time."""
+
+    def __init__(self, cell: Cell) -> None:
+        self.cell = cell
+        self.tick_count = 0
+        self.controllers: dict[str, ArmController] = {}
+        self._ok: dict[str, deque[bool]] = {}
+        for name, arm in cell.arms.items():
+            ctl = ArmController(np.array(arm.spec.base_pos), cell.q(name))
+            pos, rot = cell.ee_pose(name)
+            ctl.hold(pos, rot)
+            self.controllers[name] = ctl
+            self._ok[name] = deque([True] * SUCCESS_WINDOW_TICKS, maxlen=SUCCESS_WINDOW_TICKS)
+
+    @property
+    def time_s(self) -> float:
+        return self.cell.time_s
+
+    def command(self, cmd: MPCommand) -> list[Rejection]:
+        """Apply an MP set-point to its arm, or return why it was refused."""
+        if cmd.arm not in self.controllers:
+            return [Rejection("arm", f"{cmd.arm!r} is not one of {sorted(self.controllers)}")]
+        _, rot = self.cell.ee_pose(cmd.arm)
+        return self.controllers[cmd.arm].accept(cmd, self.cell.time_s, rot)
+
+    def hold(self, arm: str) -> None:
+        """Stop pushing and hold the current pose."""
+        pos, rot = self.cell.ee_pose(arm)
+        self.controllers[arm].hold(pos, rot)
+
+    def grasp(self, arm: str, close: bool) -> None:
+        if close:
+            self.cell.bind_grasp(arm)
+        else:
+            self.cell.release_grasp(arm)
+
+    def tick(self) -> dict[str, ArmSnapshot]:
+        """Compute torques from the current state, step the physics, report."""
+        cell = self.cell
+        now = cell.time_s
+        dt = cell.scene.control_period_s
+        for name, ctl in self.controllers.items():
+            pos, rot = cell.ee_pose(name)
+            jac = cell.jacobian(name)
+            tau = ctl.torques(now, dt, cell.q(name), cell.dq(name), pos, rot, jac, cell.bias_torques(name))
+            self._ok[name].append(cell.apply_torques(name, tau))
+        cell.step()
+        self.tick_count += 1
+        return {name: self.snapshot(name) for name in self.controllers}
+
+    def snapshot(self, name: str) -> ArmSnapshot:
+        cell = self.cell
+        pos, rot = cell.ee_pose(name)
+        jac = cell.jacobian(name)
+        dq = cell.dq(name)
+        t = np.eye(4)
+        t[:3, :3] = rot
+        t[:3, 3] = pos
+        ok = self._ok[name]
+        ctl = self.controllers[name]
+        return ArmSnapshot(
+            q_rad=cell.q(name),
+            dq_rad_s=dq,
+            tau_J_Nm=cell.measured_torques(name),
+            O_T_EE=t,
+            O_dP_EE=jac @ dq,
+            O_F_ext_hat_K=cell.external_wrench_estimate(name, jac),
+            O_F_ff_K=ctl.ff_wrench_world,
+            control_command_success_rate=sum(ok) / len(ok),
+            mp_id=ctl.mp_id,
+            grasping=cell.grasping(name),
+        )

@@ -1,0 +1,253 @@
+"""The cell's scene: arms, harness board, fixtures, cable; defaults and the TOML loader.
+
+Defaults are the paper's Table III board (four fixtures P1..P4 with the offsets
+U1 δz = -10 mm, C1 δz = +3 mm, C3 δz = +5 mm, C3 δz = 0). A TOML scene file
+overrides any part of it; see ``sim/assets/table3.toml`` for every key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from common.errors import ConfigError
+from sim.clips import CLIP_CATALOGUE, ClipSpec, clip_spec
+
+ASSETS = Path(__file__).parent / "assets"
+DEFAULT_SCENE_FILE = ASSETS / "table3.toml"
+
+
+@dataclass(frozen=True)
+class CableVariant:
+    """One of the paper's cables (Table II): they differ in radius."""
+
+    name: str
+    radius_m: float
+    mass_per_m_kg: float
+    young_pa: float = 2.5e7  # EI = E π r^4 / 4: 5e-3 N m^2 for M
+
+
+CABLE_VARIANTS: dict[str, CableVariant] = {
+    "L": CableVariant("L", 0.0045, 0.080),
+    "M": CableVariant("M", 0.0040, 0.065),
+    "S": CableVariant("S", 0.0025, 0.030),
+}
+
+
+@dataclass(frozen=True)
+class Fixture:
+    """A clip mounted on the board.
+
+    Attributes:
+        name: pose name, e.g. "P1".
+        clip: catalogue name of the clip, e.g. "U1".
+        xy_m: throat centre on the board, world x, y [m].
+        yaw_deg: rotation about world z of the clip's object frame; at -90 the
+            insertion direction y is world +x and the cable tangent x is world -y.
+        dz_m: z offset of this fixture from the board's design plane [m] — the
+            offset vision cannot see.
+    """
+
+    name: str
+    clip: str
+    xy_m: tuple[float, float]
+    yaw_deg: float = -90.0
+    dz_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        clip_spec(self.clip)  # raises on an unknown clip
+        if not abs(self.dz_m) <= 0.03:
+            raise ConfigError(f"fixtures.{self.name}.dz_m", self.dz_m, "must be within [-0.03, 0.03] m")
+
+    @property
+    def spec(self) -> ClipSpec:
+        return CLIP_CATALOGUE[self.clip]
+
+    @property
+    def yaw_rad(self) -> float:
+        return math.radians(self.yaw_deg)
+
+
+@dataclass(frozen=True)
+class ArmMount:
+    """Base pose of one arm in the world."""
+
+    name: str
+    base_xyz_m: tuple[float, float, float]
+    base_yaw_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class Board:
+    """The harness board: a slab whose top is the fixtures' design plane."""
+
+    center_xy_m: tuple[float, float] = (0.55, 0.0)
+    half_size_xy_m: tuple[float, float] = (0.15, 0.32)
+    top_z_m: float = 0.05
+    thickness_m: float = 0.02
+
+
+@dataclass(frozen=True)
+class CableSetup:
+    """The cable and where it starts.
+
+    The cable is one segment held at its two ends by the two hands; it starts
+    straight, along the x axis of ``start_fixture``, ``approach_m`` in front of
+    the clip (along -y) at the clip's design height.
+    """
+
+    variant: str = "M"
+    length_m: float = 0.12
+    segments: int = 12
+    start_fixture: str = "P1"
+    approach_m: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.variant not in CABLE_VARIANTS:
+            raise ConfigError("cable.variant", self.variant, f"must be one of {sorted(CABLE_VARIANTS)}")
+        if not 0.08 <= self.length_m <= 1.0:
+            raise ConfigError("cable.length_m", self.length_m, "must be within [0.08, 1.0] m")
+        if not 4 <= self.segments <= 80:
+            raise ConfigError("cable.segments", self.segments, "must be an integer within [4, 80]")
+        if not 0.0 <= self.approach_m <= 0.2:
+            raise ConfigError("cable.approach_m", self.approach_m, "must be within [0, 0.2] m")
+
+    @property
+    def cable(self) -> CableVariant:
+        return CABLE_VARIANTS[self.variant]
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """How ``O_F_ext_hat_K`` departs from the true contact wrench.
+
+    The real robot estimates the external wrench from joint torques with a model
+    of the arm: the estimate carries sensor noise and, under acceleration, the
+    model error ``m_e * xdd`` (the paper's ``f_ext_c = f_c + m_e * xdd``).
+    """
+
+    force_noise_n: float = 0.15  # standard deviation per axis [N]
+    torque_noise_nm: float = 0.02  # [Nm]
+    model_error_mass_kg: float = 0.4  # m_e [kg]
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (v >= 0.0 and math.isfinite(v)):
+                raise ConfigError(f"sensor.{f.name}", v, "must be finite and >= 0")
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything the simulator needs to build the cell."""
+
+    name: str = "table3"
+    arms: tuple[ArmMount, ...] = (
+        ArmMount("left", (0.0, 0.30, 0.0)),
+        ArmMount("right", (0.0, -0.30, 0.0)),
+    )
+    board: Board = field(default_factory=Board)
+    fixtures: tuple[Fixture, ...] = (
+        Fixture("P1", "U1", (0.52, 0.18), dz_m=-0.010),
+        Fixture("P2", "C1", (0.58, 0.06), dz_m=0.003),
+        Fixture("P3", "C3", (0.52, -0.06), dz_m=0.005),
+        Fixture("P4", "C3", (0.58, -0.18), dz_m=0.0),
+    )
+    cable: CableSetup = field(default_factory=CableSetup)
+    sensor: SensorModel = field(default_factory=SensorModel)
+    timestep_s: float = 0.001
+    control_period_s: float = 0.001
+
+    def __post_init__(self) -> None:
+        names = [f.name for f in self.fixtures]
+        if len(set(names)) != len(names):
+            raise ConfigError("fixtures", names, "must be unique fixture names")
+        if not self.fixtures:
+            raise ConfigError("fixtures", names, "must be at least one fixture")
+        if self.cable.start_fixture not in names:
+            raise ConfigError("cable.start_fixture", self.cable.start_fixture, f"must be one of {names}")
+        if [a.name for a in self.arms] != ["left", "right"]:
+            raise ConfigError("arms", [a.name for a in self.arms], "must be exactly ['left', 'right']")
+        if not 0.0002 <= self.timestep_s <= 0.002:
+            raise ConfigError("timestep_s", self.timestep_s, "must be within [0.0002, 0.002] s")
+        ratio = self.control_period_s / self.timestep_s
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError(
+                "control_period_s",
+                self.control_period_s,
+                f"must be a whole multiple of timestep_s = {self.timestep_s}",
+            )
+
+    def fixture(self, name: str) -> Fixture:
+        for f in self.fixtures:
+            if f.name == name:
+                return f
+        raise ConfigError("fixture", name, f"must be one of {[f.name for f in self.fixtures]}")
+
+    @property
+    def substeps(self) -> int:
+        return round(self.control_period_s / self.timestep_s)
+
+
+def _build(cls: type, table: dict[str, Any], where: str) -> Any:
+    """Instantiate dataclass ``cls`` from a TOML table, rejecting unknown keys."""
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise ConfigError(f"{where}.{unknown[0]}", table[unknown[0]], f"must be a key among {sorted(known)}")
+    kwargs = {}
+    for k, v in table.items():
+        kwargs[k] = tuple(v) if isinstance(v, list) else v
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise ConfigError(where, table, f"must match the fields of {cls.__name__}: {exc}") from None
+
+
+def load_scene(path: str | Path | None = None) -> Scene:
+    """Load a scene TOML file; ``None`` gives the built-in default (Table III).
+
+    Raises:
+        ConfigError: the file is missing, not TOML, or holds a bad value.
+    """
+    if path is None:
+        return Scene()
+    p = Path(path)
+    try:
+        raw = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise ConfigError("scene", str(p), "must be an existing TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("scene", str(p), f"must be valid TOML ({exc})") from None
+    return scene_from_dict(raw, name=p.stem)
+
+
+def scene_from_dict(raw: dict[str, Any], *, name: str = "custom") -> Scene:
+    """Build a Scene from a parsed TOML mapping, on top of the defaults."""
+    base = Scene()
+    known = {"name", "arms", "board", "fixtures", "cable", "sensor", "timestep_s", "control_period_s"}
+    unknown = sorted(set(raw) - known)
+    if unknown:
+        raise ConfigError(unknown[0], raw[unknown[0]], f"must be a top-level key among {sorted(known)}")
+    kw: dict[str, Any] = {"name": raw.get("name", name)}
+    if "arms" in raw:
+        kw["arms"] = tuple(
+            _build(ArmMount, {"name": n, **t}, f"arms.{n}") for n, t in raw["arms"].items()
+        )
+    if "board" in raw:
+        kw["board"] = _build(Board, raw["board"], "board")
+    if "fixtures" in raw:
+        kw["fixtures"] = tuple(
+            _build(Fixture, t, f"fixtures[{i}]") for i, t in enumerate(raw["fixtures"])
+        )
+    if "cable" in raw:
+        kw["cable"] = _build(CableSetup, raw["cable"], "cable")
+    if "sensor" in raw:
+        kw["sensor"] = _build(SensorModel, raw["sensor"], "sensor")
+    for k in ("timestep_s", "control_period_s"):
+        if k in raw:
+            kw[k] = float(raw[k])
+    return replace(base, **kw)
