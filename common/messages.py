@@ -1,0 +1,525 @@
+"""Typed, versioned message schemas and the project's only msgpack encode/decode pair.
+
+Wire format (schema version 1): one msgpack map
+``{"v": 1, "kind": "<kind>", <field>: <value>, ...}`` holding every field of the
+kind and nothing else. Arrays travel as (nested) lists of floats, bool arrays as
+lists of bools, ``tuple[str, ...]`` as a list of str, scalars as themselves.
+
+A message is checked once, when it is built (``ArmState(...)`` or ``decode``):
+types, shapes, finiteness, per-field choices/bounds and the kind's ``check()``
+hook. Arrays are stored as read-only float64 (or bool) copies, so a built message
+cannot change afterwards and ``encode`` can never send a NaN.
+
+Adding a kind is one dataclass::
+
+    @message("my_kind")
+    class MyKind(Message):
+        stamp_ns: int  # source time [ns]
+        seq: int  # per-sender sequence number
+        pos_m: FloatArray = array(3)  # position [m]
+"""
+
+import dataclasses
+import math
+import re
+import typing
+from collections.abc import Callable, Collection
+from typing import Any, ClassVar, TypeVar, dataclass_transform, overload
+
+import msgpack
+import numpy as np
+import numpy.typing as npt
+
+from common.errors import MessageError
+from common.profiles import PROFILES  # MPCommand.profile
+
+SCHEMA_VERSION = 1
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+STATUS_LEVELS = ("info", "warn", "error")  # SimStatus.level
+
+M = TypeVar("M", bound="Message")
+
+_SPEC = "clipfix.spec"  # key of our entry in dataclasses.field(metadata=...)
+_KIND_RE = re.compile(r"[a-z][a-z0-9_]*")
+_RESERVED = frozenset({"v", "kind", "KIND", "check", "invalid"})
+_INT_MIN, _INT_MAX = -(2**63), 2**64 - 1  # what msgpack can carry
+
+
+# --------------------------------------------------------------------------- field specs
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _ArraySpec:
+    shape: tuple[int, ...]  # -1 marks a variable dimension
+    dtype: type  # float or bool
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class _ScalarSpec:
+    choices: tuple[Any, ...] | None
+    bounds: tuple[float, float] | None  # inclusive
+
+
+def array(*shape: int) -> Any:
+    """Declare a float64 array field, e.g. ``array(7)``, ``array(-1, 3)``; -1 = any length."""
+    return dataclasses.field(metadata={_SPEC: _ArraySpec(_check_shape(shape), float)})
+
+
+def bool_array(*shape: int) -> Any:
+    """Declare a bool array field, e.g. ``bool_array(-1)``; -1 = any length."""
+    return dataclasses.field(metadata={_SPEC: _ArraySpec(_check_shape(shape), bool)})
+
+
+def scalar(
+    *, choices: Collection[Any] | None = None, bounds: tuple[float, float] | None = None
+) -> Any:
+    """Declare a scalar field with a value check: ``choices`` (allowed values) or
+    inclusive ``bounds=(lo, hi)``. Only what the schema itself defines belongs
+    here; operating limits are the receiver's job."""
+    spec = _ScalarSpec(None if choices is None else tuple(choices), bounds)
+    return dataclasses.field(metadata={_SPEC: spec})
+
+
+def _check_shape(shape: tuple[int, ...]) -> tuple[int, ...]:
+    if not shape or any(type(d) is not int or (d < 1 and d != -1) for d in shape):
+        raise TypeError(f"array shape must be ints >= 1 or -1, got {shape}")
+    return shape
+
+
+def _shape_str(shape: tuple[int, ...]) -> str:
+    dims = ["N" if d == -1 else str(d) for d in shape]
+    return f"({dims[0]},)" if len(dims) == 1 else f"({', '.join(dims)})"
+
+
+# --------------------------------------------------------------------------- converters
+# A converter takes a field value (from a caller or from the wire), returns it in
+# canonical form (same object when already canonical) or raises _Bad.
+
+
+class _Bad(Exception):
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+_Converter = Callable[[Any], Any]
+
+
+def _type_name(value: object) -> str:
+    return type(value).__name__
+
+
+def _int_converter(spec: _ScalarSpec | None) -> _Converter:
+    bounds = spec.bounds if spec else None
+    choices = spec.choices if spec else None
+
+    def convert(value: Any) -> int:
+        if type(value) is not int:
+            if not isinstance(value, np.integer):  # bool is rejected here too
+                raise _Bad(f"expected int, got {_type_name(value)}")
+            value = int(value)
+        if not _INT_MIN <= value <= _INT_MAX:
+            raise _Bad(f"{value} does not fit in 64 bits")
+        if bounds is not None and not bounds[0] <= value <= bounds[1]:
+            raise _Bad(f"must be in [{bounds[0]}, {bounds[1]}], got {value}")
+        if choices is not None and value not in choices:
+            raise _Bad(f"must be one of {choices}, got {value}")
+        return value
+
+    return convert
+
+
+def _float_converter(spec: _ScalarSpec | None) -> _Converter:
+    bounds = spec.bounds if spec else None
+
+    def convert(value: Any) -> float:
+        if type(value) is not float:
+            if type(value) is not int and not isinstance(value, np.floating | np.integer):
+                raise _Bad(f"expected float, got {_type_name(value)}")
+            value = float(value)
+        if not math.isfinite(value):
+            raise _Bad(f"non-finite value {value}")
+        if bounds is not None and not bounds[0] <= value <= bounds[1]:
+            raise _Bad(f"must be in [{bounds[0]}, {bounds[1]}], got {value}")
+        return value
+
+    return convert
+
+
+def _bool_converter(spec: _ScalarSpec | None) -> _Converter:
+    def convert(value: Any) -> bool:
+        if type(value) is not bool:
+            if not isinstance(value, np.bool_):
+                raise _Bad(f"expected bool, got {_type_name(value)}")
+            value = bool(value)
+        return value
+
+    return convert
+
+
+def _str_converter(spec: _ScalarSpec | None) -> _Converter:
+    choices = spec.choices if spec else None
+
+    def convert(value: Any) -> str:
+        if type(value) is not str:
+            raise _Bad(f"expected str, got {_type_name(value)}")
+        if choices is not None and value not in choices:
+            raise _Bad(f"must be one of {choices}, got {value!r}")
+        return value
+
+    return convert
+
+
+def _str_tuple_converter(spec: _ScalarSpec | None) -> _Converter:
+    def convert(value: Any) -> tuple[str, ...]:
+        if type(value) is not tuple and type(value) is not list:
+            raise _Bad(f"expected a sequence of str, got {_type_name(value)}")
+        for i, item in enumerate(value):
+            if type(item) is not str:
+                raise _Bad(f"item {i}: expected str, got {_type_name(item)}")
+        return value if type(value) is tuple else tuple(value)
+
+    return convert
+
+
+def _array_converter(spec: _ArraySpec) -> _Converter:
+    # This runs ~6 times per ArmState at 1 kHz per arm, so it avoids numpy calls
+    # where a cheaper test decides (see the finiteness check).
+    shape, ndim, is_float = spec.shape, len(spec.shape), spec.dtype is float
+    fixed = -1 not in shape
+    empty_shape = tuple(0 if d == -1 else d for d in shape)
+    dtype = np.dtype(np.float64) if is_float else np.dtype(np.bool_)
+    kinds = "fiu" if is_float else "b"  # numpy kinds accepted as elements
+    want = "numbers" if is_float else "bools"
+
+    def convert(value: Any) -> np.ndarray:
+        if type(value) is list or type(value) is tuple:
+            try:
+                # numpy promotes a bool among numbers to 1.0/0.0; that corner is accepted
+                a = np.array(value)
+            except (ValueError, TypeError, OverflowError):
+                raise _Bad(f"expected a rectangular array of {want}") from None
+            if a.size == 0 and a.ndim == 1 and ndim > 1 and 0 in empty_shape:
+                a = a.reshape(empty_shape)  # an empty (N, 3) array is [] on the wire
+        elif isinstance(value, np.ndarray):
+            a = value
+        else:
+            raise _Bad(f"expected an array of shape {_shape_str(shape)}, got {_type_name(value)}")
+        if a.dtype.kind not in kinds and a.size:  # [] has no element type: any is fine
+            raise _Bad(f"expected {want}, got elements of dtype {a.dtype}")
+        if (a.shape != shape) if fixed else not _shape_fits(a.shape, shape):
+            raise _Bad(f"expected shape {_shape_str(shape)}, got {a.shape}")
+        if a is value or a.dtype is not dtype:
+            a = np.array(a, dtype=dtype)  # never alias (and then freeze) a caller's array
+        # A NaN or inf anywhere makes the sum non-finite, so a finite sum proves all
+        # finite; only an overflowing sum of huge values takes the exact test.
+        # Python's sum of floats is cheaper here than np.isfinite and never warns.
+        finite = not is_float or math.isfinite(sum(a.ravel().tolist()))
+        if not finite and not np.isfinite(a).all():
+            where = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
+            raise _Bad(f"non-finite value {a[where]} at index {where}")
+        a.setflags(write=False)
+        return a
+
+    return convert
+
+
+def _shape_fits(got: tuple[int, ...], shape: tuple[int, ...]) -> bool:
+    return len(got) == len(shape) and all(d in (-1, n) for d, n in zip(shape, got, strict=True))
+
+
+_SCALAR_CONVERTERS: dict[Any, Callable[[_ScalarSpec | None], _Converter]] = {
+    int: _int_converter,
+    float: _float_converter,
+    bool: _bool_converter,
+    str: _str_converter,
+    tuple[str, ...]: _str_tuple_converter,
+}
+
+
+# --------------------------------------------------------------------------- base + registry
+
+
+class Message:
+    """Base of every message kind; build kinds with the :func:`message` decorator."""
+
+    __slots__ = ()
+
+    KIND: ClassVar[str]  # wire "kind", set by @message
+    _CONVERTERS: ClassVar[tuple[tuple[str, _Converter], ...]]
+    _FIELDS: ClassVar[tuple[tuple[str, bool], ...]]  # (name, is_array) in order
+    _NAMES: ClassVar[frozenset[str]]
+
+    stamp_ns: int  # every kind: source time [ns]
+    seq: int  # every kind: per-sender sequence number
+
+    def __post_init__(self) -> None:
+        name = ""
+        try:
+            for name, convert in self._CONVERTERS:
+                value = getattr(self, name)
+                canonical = convert(value)
+                if canonical is not value:
+                    object.__setattr__(self, name, canonical)  # frozen: only here
+        except _Bad as bad:
+            raise MessageError(self.KIND, name, bad.reason) from None
+        self.check()
+
+    def check(self) -> None:
+        """Cross-field invariants of a kind; override and ``raise self.invalid(...)``.
+
+        Runs after every field passed its own checks, both when a message is
+        built in code and when it is decoded.
+        """
+
+    def invalid(self, field: str, reason: str) -> MessageError:
+        """The error to raise from :meth:`check` for ``field``."""
+        return MessageError(self.KIND, field, reason)
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        for name, is_array in self._FIELDS:
+            mine, theirs = getattr(self, name), getattr(other, name)
+            if is_array:
+                if mine.dtype != theirs.dtype or not np.array_equal(mine, theirs):
+                    return False
+            elif mine != theirs:
+                return False
+        return True
+
+    __hash__ = None  # type: ignore[assignment]  # holds arrays: unhashable
+
+
+_KINDS: dict[str, type[Message]] = {}
+
+
+@dataclass_transform(frozen_default=True, field_specifiers=(array, bool_array, scalar))
+def message(kind: str) -> Callable[[type[M]], type[M]]:
+    """Register a :class:`Message` subclass as wire kind ``kind``.
+
+    Makes the class a frozen, slotted dataclass whose fields are checked on
+    construction. The first two fields must be ``stamp_ns: int`` and ``seq: int``.
+    Field types: int, float, bool, str, tuple[str, ...], and arrays declared as
+    ``FloatArray = array(*shape)`` or ``BoolArray = bool_array(*shape)``.
+    """
+    if not _KIND_RE.fullmatch(kind):
+        raise ValueError(f"message kind must match {_KIND_RE.pattern}, got {kind!r}")
+
+    def register(cls: type[M]) -> type[M]:
+        if kind in _KINDS:
+            raise ValueError(f"message kind {kind!r} is already {_KINDS[kind].__qualname__}")
+        if not issubclass(cls, Message) or cls is Message:
+            raise TypeError(f"@message({kind!r}) needs a subclass of Message, got {cls!r}")
+        # eq=False keeps Message.__eq__, which compares arrays by value
+        dc = dataclasses.dataclass(frozen=True, slots=True, eq=False)(cls)
+        hints = typing.get_type_hints(dc)
+        fields = dataclasses.fields(typing.cast(Any, dc))
+        if [(f.name, hints[f.name]) for f in fields[:2]] != [("stamp_ns", int), ("seq", int)]:
+            raise TypeError(f"{kind}: the first fields must be stamp_ns: int, seq: int")
+        converters = []
+        for f in fields:
+            if f.name in _RESERVED:
+                raise TypeError(f"{kind}.{f.name}: reserved field name")
+            converters.append((f.name, _converter_for(kind, f, hints[f.name])))
+        dc.KIND = kind
+        dc._CONVERTERS = tuple(converters)
+        dc._FIELDS = tuple((f.name, isinstance(f.metadata.get(_SPEC), _ArraySpec)) for f in fields)
+        dc._NAMES = frozenset(f.name for f in fields)
+        _KINDS[kind] = dc
+        return dc
+
+    return register
+
+
+def _converter_for(kind: str, f: dataclasses.Field[Any], hint: Any) -> _Converter:
+    spec = f.metadata.get(_SPEC)
+    if isinstance(spec, _ArraySpec):
+        want = FloatArray if spec.dtype is float else BoolArray
+        if hint != want:
+            raise TypeError(f"{kind}.{f.name}: annotate as {want}, got {hint}")
+        return _array_converter(spec)
+    if hint in (FloatArray, BoolArray):
+        raise TypeError(f"{kind}.{f.name}: declare arrays with array(...) or bool_array(...)")
+    make = _SCALAR_CONVERTERS.get(hint)
+    if make is None:
+        raise TypeError(f"{kind}.{f.name}: unsupported field type {hint}")
+    if isinstance(spec, _ScalarSpec):
+        if spec.choices is not None and hint not in (int, str):
+            raise TypeError(f"{kind}.{f.name}: choices= needs an int or str field")
+        if spec.bounds is not None and hint not in (int, float):
+            raise TypeError(f"{kind}.{f.name}: bounds= needs an int or float field")
+    return make(spec if isinstance(spec, _ScalarSpec) else None)
+
+
+def message_kinds() -> dict[str, type[Message]]:
+    """Every registered kind, wire name -> class (a copy)."""
+    return dict(_KINDS)
+
+
+# --------------------------------------------------------------------------- encode / decode
+
+
+def encode(msg: Message) -> bytes:
+    """Serialize a message to its msgpack wire form.
+
+    Raises:
+        TypeError: ``msg`` is not an instance of a registered kind.
+    """
+    cls = type(msg)
+    if _KINDS.get(getattr(cls, "KIND", "")) is not cls:
+        raise TypeError(f"not a registered message kind: {cls!r}")
+    wire: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": cls.KIND}
+    for name, is_array in cls._FIELDS:
+        value = getattr(msg, name)
+        wire[name] = value.tolist() if is_array else value
+    return msgpack.packb(wire, use_bin_type=True)
+
+
+@overload
+def decode(data: bytes) -> Message: ...
+@overload
+def decode(data: bytes, expect: type[M]) -> M: ...
+
+
+def decode(data: bytes, expect: type[Message] | None = None) -> Message:
+    """Parse and check one wire message.
+
+    Args:
+        data: msgpack bytes as produced by :func:`encode`.
+        expect: if given, the kind the message must be.
+
+    Raises:
+        MessageError: naming the field, for anything that does not fit the schema.
+    """
+    try:
+        wire = msgpack.unpackb(data, raw=False)
+    except (ValueError, TypeError, msgpack.UnpackException) as exc:
+        detail = str(exc) or type(exc).__name__
+        raise MessageError("message", "payload", f"not msgpack ({detail})") from None
+    if type(wire) is not dict:
+        raise MessageError("message", "payload", f"expected a map, got {_type_name(wire)}")
+    version = wire.pop("v", None)
+    if type(version) is not int or version != SCHEMA_VERSION:
+        got = "nothing" if version is None else repr(version)
+        raise MessageError("message", "v", f"expected schema version {SCHEMA_VERSION}, got {got}")
+    kind = wire.pop("kind", None)
+    if type(kind) is not str:
+        raise MessageError("message", "kind", f"expected a kind name, got {kind!r}")
+    cls = _KINDS.get(kind)
+    if cls is None:
+        raise MessageError(kind, "kind", f"unknown kind {kind!r}")
+    if expect is not None and cls is not expect:
+        raise MessageError(kind, "kind", f"expected kind {expect.KIND!r}, got {kind!r}")
+    if wire.keys() != cls._NAMES:
+        for name, _ in cls._FIELDS:
+            if name not in wire:
+                raise MessageError(kind, name, "missing field")
+        extra = sorted(str(k) for k in wire if k not in cls._NAMES)
+        raise MessageError(kind, extra[0], "unknown field")
+    return cls(**wire)
+
+
+# --------------------------------------------------------------------------- kinds
+
+
+@message("arm_state")
+class ArmState(Message):
+    """One arm's state at one sim tick; names follow libfranka ``RobotState``."""
+
+    stamp_ns: int  # sim time of this tick [ns]
+    seq: int  # sim tick number
+    arm: str  # arm name, e.g. "left"
+    q_rad: FloatArray = array(7)  # measured joint positions [rad]
+    dq_rad_s: FloatArray = array(7)  # measured joint velocities [rad/s]
+    tau_J_Nm: FloatArray = array(7)  # measured joint torques [Nm]
+    # end-effector pose in the base/world frame, 4x4 homogeneous, COLUMN-MAJOR as in
+    # libfranka: T = O_T_EE.reshape(4, 4, order="F"), position = O_T_EE[12:15] [m]
+    O_T_EE: FloatArray = array(16)
+    O_dP_EE: FloatArray = array(6)  # EE twist [vx, vy, vz, wx, wy, wz], world [m/s, rad/s]
+    # estimated external wrench [fx, fy, fz, tx, ty, tz] world [N, Nm]; libfranka sign:
+    # the wrench the robot exerts on the environment
+    O_F_ext_hat_K: FloatArray = array(6)
+    O_F_ff_K: FloatArray = array(6)  # feed-forward wrench applied this tick, world [N, Nm]
+    control_command_success_rate: float  # share of recent ticks whose command was applied [0..1]
+    mp_id: int  # id of the MPCommand set-point in force (0 before any)
+    grasping: bool  # gripper closed on an object
+    wall_ns: int  # time.monotonic_ns() at publish, for latency [ns]
+
+
+@message("mp_command")
+class MPCommand(Message):
+    """A manipulation-primitive set-point for one arm's Cartesian impedance controller.
+
+    Set-point, gains, velocity and force are expressed in an object frame whose
+    pose in the world is carried in the message. Operating limits are checked by
+    the sim; the schema only rejects values that have no meaning.
+    """
+
+    stamp_ns: int  # sender's time when the set-point was issued [ns]
+    seq: int  # per-commander sequence number
+    arm: str  # arm the set-point is for
+    commander: str  # id of the sending process
+    mp_id: int  # id of this set-point, echoed in ArmState.mp_id
+    mp_name: str  # primitive name, for logs, e.g. "approach"
+    frame_pos_m: FloatArray = array(3)  # object frame origin in world [m]
+    frame_quat_wxyz: FloatArray = array(4)  # object frame orientation in world (w, x, y, z)
+    target_pos_m: FloatArray = array(3)  # hand position set-point in object frame [m]
+    target_quat_wxyz: FloatArray = array(4)  # hand orientation set-point in object frame
+    stiffness_n_m: FloatArray = array(3)  # translational stiffness per object axis [N/m]
+    rot_stiffness_nm_rad: FloatArray = array(3)  # rotational stiffness per axis [Nm/rad]
+    damping_ratio: float  # critical-damping ratio of the impedance [-]
+    velocity_m_s: FloatArray = array(3)  # set-point velocity, object frame; target += v*dt [m/s]
+    force_n: FloatArray = array(3)  # constant feed-forward force, object frame [N]
+    profile: str = scalar(choices=PROFILES)  # time profile of the extra force along profile_axis
+    profile_axis: int = scalar(bounds=(0, 2))  # object axis the profile acts on (0=x, 1=y, 2=z)
+    profile_f_max_n: float  # profile force reached after profile_t_rise_s [N]
+    profile_t_rise_s: float  # rise time of the profile [s]
+    wall_ns: int  # time.monotonic_ns() at publish, for latency [ns]
+
+
+@message("gripper_command")
+class GripperCommand(Message):
+    """Open or close one arm's gripper."""
+
+    stamp_ns: int  # sender's time [ns]
+    seq: int  # per-commander sequence number
+    arm: str  # arm whose gripper to drive
+    commander: str  # id of the sending process
+    grasp: bool  # True: close and hold, False: open
+
+
+@message("clip_truth")
+class ClipTruth(Message):
+    """Ground-truth contact state of the cable with every clip; evaluation only."""
+
+    stamp_ns: int  # sim time [ns]
+    seq: int  # sim tick number
+    clips: tuple[str, ...]  # clip names; every array below has one entry per clip
+    touching_opening: BoolArray = bool_array(-1)  # cable touches the clip opening
+    in_pocket: BoolArray = bool_array(-1)  # cable is inside the clip pocket
+    at_rear_wall: BoolArray = bool_array(-1)  # cable touches the pocket's rear wall
+    force_n: FloatArray = array(-1)  # contact force magnitude cable <-> clip [N]
+
+    def check(self) -> None:
+        n = len(self.clips)
+        for name in ("touching_opening", "in_pocket", "at_rear_wall", "force_n"):
+            length = len(getattr(self, name))
+            if length != n:
+                raise self.invalid(name, f"expected {n} entries (one per clip), got {length}")
+
+
+@message("sim_status")
+class SimStatus(Message):
+    """Something the sim wants a human or the supervisor to know, e.g. a rejected command."""
+
+    stamp_ns: int  # sim time [ns]
+    seq: int  # per-sim sequence number
+    level: str = scalar(choices=STATUS_LEVELS)  # severity
+    code: str  # machine-readable reason, e.g. "command_rejected", "commander_lost", "holding"
+    arm: str  # arm concerned ("" if none)
+    field: str  # offending message field, e.g. "stiffness_n_m" ("" if none)
+    message: str  # human-readable detail
