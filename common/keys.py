@@ -1,0 +1,146 @@
+"""Every zenoh key expression of ClipFix, built from one cell namespace.
+
+Layout (``<cell>`` isolates one robot cell, so two cells can share a network)::
+
+    clipfix/<cell>/arm/<arm>/state          ArmState, sim -> all          (1 kHz)
+    clipfix/<cell>/arm/<arm>/command        MPCommand, supervisor -> sim
+    clipfix/<cell>/arm/<arm>/gripper        GripperCommand, supervisor -> sim
+    clipfix/<cell>/sim/truth                ClipTruth (evaluation only)
+    clipfix/<cell>/sim/status               SimStatus
+    clipfix/<cell>/estimator/{indicators,events,status}
+    clipfix/<cell>/supervisor/{context,status}
+    clipfix/<cell>/supervisor/query/<name>  queryables, e.g. "status", "abort"
+    clipfix/<cell>/vision/shape
+    clipfix/<cell>/alive/<role>/<name>      liveliness tokens only
+
+No other module spells a key; build a :class:`Keys` and ask it.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from common.errors import ConfigError
+
+ROOT = "clipfix"
+
+_SEGMENT = re.compile(r"[A-Za-z0-9_-]+")
+_SEGMENT_RULE = f"must match {_SEGMENT.pattern} (one key segment, no wildcards)"
+
+
+def _segment(name: str, value: str) -> str:
+    if not isinstance(value, str) or not _SEGMENT.fullmatch(value):
+        raise ConfigError(name, value, _SEGMENT_RULE)
+    return value
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one cell.
+
+    Args:
+        cell: cell namespace, one key segment ``[A-Za-z0-9_-]+``.
+
+    Raises:
+        ConfigError: ``cell`` or a name passed to a method is not one key segment.
+    """
+
+    cell: str
+
+    def __post_init__(self) -> None:
+        _segment("cell", self.cell)
+
+    @property
+    def prefix(self) -> str:
+        """``clipfix/<cell>``: the root of every key of this cell."""
+        return f"{ROOT}/{self.cell}"
+
+    def _key(self, *segments: str) -> str:
+        return "/".join((ROOT, self.cell, *segments))
+
+    # -- arms
+    def arm_state(self, arm: str) -> str:
+        """ArmState of one arm."""
+        return self._key("arm", _segment("arm", arm), "state")
+
+    def arm_state_all(self) -> str:
+        """ArmState of every arm (wildcard)."""
+        return self._key("arm", "*", "state")
+
+    def arm_command(self, arm: str) -> str:
+        """MPCommand set-points for one arm."""
+        return self._key("arm", _segment("arm", arm), "command")
+
+    def gripper_command(self, arm: str) -> str:
+        """GripperCommand for one arm."""
+        return self._key("arm", _segment("arm", arm), "gripper")
+
+    # -- sim
+    def sim_truth(self) -> str:
+        """ClipTruth ground truth (evaluation only)."""
+        return self._key("sim", "truth")
+
+    def sim_status(self) -> str:
+        """SimStatus reports."""
+        return self._key("sim", "status")
+
+    # -- estimator
+    def estimator_indicators(self) -> str:
+        """Contact indicators, one sample per estimator tick."""
+        return self._key("estimator", "indicators")
+
+    def estimator_events(self) -> str:
+        """Contact events (never dropped)."""
+        return self._key("estimator", "events")
+
+    def estimator_status(self) -> str:
+        """Estimator health and status."""
+        return self._key("estimator", "status")
+
+    # -- supervisor
+    def supervisor_context(self) -> str:
+        """The supervisor's current primitive/context, for the estimator."""
+        return self._key("supervisor", "context")
+
+    def supervisor_status(self) -> str:
+        """Supervisor status."""
+        return self._key("supervisor", "status")
+
+    def supervisor_query(self, name: str) -> str:
+        """A supervisor queryable, e.g. ``supervisor_query("status")``."""
+        return self._key("supervisor", "query", _segment("query name", name))
+
+    # -- vision
+    def vision_shape(self) -> str:
+        """Cable shape estimates from the vision stub."""
+        return self._key("vision", "shape")
+
+    # -- liveliness
+    def alive(self, role: str, name: str) -> str:
+        """Liveliness token of process ``name`` playing ``role`` (e.g. "sim", "sim0")."""
+        return self._key("alive", _segment("role", role), _segment("name", name))
+
+    def alive_role(self, role: str) -> str:
+        """Every liveliness token of processes playing ``role`` (wildcard)."""
+        return self._key("alive", _segment("role", role), "*")
+
+    def alive_all(self) -> str:
+        """Every liveliness token of this cell (wildcard)."""
+        return self._key("alive", "**")
+
+    def alive_parts(self, key: str) -> tuple[str, str]:
+        """``(role, name)`` of a key made by :meth:`alive`.
+
+        Raises:
+            ConfigError: ``key`` is not a liveliness key of this cell.
+        """
+        parts = key.split("/")
+        if len(parts) != 5 or parts[:3] != [ROOT, self.cell, "alive"]:
+            raise ConfigError("key", key, f"must be {self._key('alive', '<role>', '<name>')}")
+        return _segment("role", parts[3]), _segment("name", parts[4])
+
+    # -- recorder
+    def everything(self) -> str:
+        """Every key of this cell (wildcard), for a recorder."""
+        return self._key("**")
