@@ -28,6 +28,7 @@ def every_key(keys: Keys) -> list[str]:
         keys.supervisor_query("status"),
         keys.vision_shape(),
         keys.alive("sim", "sim0"),
+        keys.alive_role("estimator"),
         keys.alive_all(),
         keys.everything(),
     ]
@@ -50,6 +51,7 @@ def test_keys_follow_the_documented_layout() -> None:
     assert keys.supervisor_query("abort") == "clipfix/cell1/supervisor/query/abort"
     assert keys.vision_shape() == "clipfix/cell1/vision/shape"
     assert keys.alive("estimator", "est-0") == "clipfix/cell1/alive/estimator/est-0"
+    assert keys.alive_role("estimator") == "clipfix/cell1/alive/estimator/*"
     assert keys.alive_all() == "clipfix/cell1/alive/**"
     assert keys.everything() == "clipfix/cell1/**"
     assert keys.prefix == f"{ROOT}/cell1"
@@ -75,6 +77,8 @@ def test_the_wildcards_cover_exactly_what_they_are_for() -> None:
     assert all_arms.includes(keys.arm_state("right"))
     assert not all_arms.intersects(keys.arm_command("left"))
     assert alive.includes(keys.alive("sim", "sim0"))
+    assert zenoh.KeyExpr(keys.alive_role("sim")).includes(keys.alive("sim", "sim0"))
+    assert not zenoh.KeyExpr(keys.alive_role("sim")).intersects(keys.alive("estimator", "sim"))
     assert not alive.intersects(keys.sim_status())
     for key in every_key(keys):
         assert zenoh.KeyExpr(keys.everything()).includes(key)
@@ -112,6 +116,7 @@ def test_a_cell_that_is_not_one_plain_segment_is_rejected(bad: str) -> None:
         (lambda k, s: k.supervisor_query(s), "query name"),
         (lambda k, s: k.alive(s, "x"), "role"),
         (lambda k, s: k.alive("x", s), "name"),
+        (lambda k, s: k.alive_role(s), "role"),
     ],
 )
 def test_a_name_segment_that_is_not_one_plain_segment_is_rejected(
