@@ -268,6 +268,38 @@ class Message:
             raise MessageError(self.KIND, name, bad.reason) from None
         self.check()
 
+    @classmethod
+    def from_arrays(cls: type[M], **fields: Any) -> M:
+        """Build a message from a producer's own float64 arrays, checking less.
+
+        For 1 kHz publishers whose arrays come straight out of numpy (right
+        dtype and shape by construction): skips the per-field conversion but
+        still proves every float finite with one sum, so a NaN from the
+        physics can never go out. Scalars are not checked; use the ordinary
+        constructor for anything built from outside input.
+
+        Raises:
+            MessageError: a float field or array holds a non-finite value.
+        """
+        msg = object.__new__(cls)
+        total = 0.0
+        for name, is_array in cls._FIELDS:
+            value = fields[name]
+            if is_array:
+                if value.dtype.kind == "f":
+                    total += float(value.sum())
+            elif type(value) is float:
+                total += value
+            object.__setattr__(msg, name, value)
+        if not math.isfinite(total):
+            for name, is_array in cls._FIELDS:  # slow path: name the field
+                value = fields[name]
+                if (is_array and value.dtype.kind == "f" and not np.isfinite(value).all()) or (
+                    type(value) is float and not math.isfinite(value)
+                ):
+                    raise MessageError(cls.KIND, name, "non-finite value")
+        return msg
+
     def check(self) -> None:
         """Cross-field invariants of a kind; override and ``raise self.invalid(...)``.
 
@@ -499,14 +531,15 @@ class ClipTruth(Message):
     stamp_ns: int  # sim time [ns]
     seq: int  # sim tick number
     clips: tuple[str, ...]  # clip names; every array below has one entry per clip
-    touching_opening: BoolArray = bool_array(-1)  # cable touches the clip opening
+    touching_opening: BoolArray = bool_array(-1)  # cable touches the clip's compliant fingers
+    touching_base: BoolArray = bool_array(-1)  # cable touches the base below the opening
     in_pocket: BoolArray = bool_array(-1)  # cable is inside the clip pocket
     at_rear_wall: BoolArray = bool_array(-1)  # cable touches the pocket's rear wall
     force_n: FloatArray = array(-1)  # contact force magnitude cable <-> clip [N]
 
     def check(self) -> None:
         n = len(self.clips)
-        for name in ("touching_opening", "in_pocket", "at_rear_wall", "force_n"):
+        for name in ("touching_opening", "touching_base", "in_pocket", "at_rear_wall", "force_n"):
             length = len(getattr(self, name))
             if length != n:
                 raise self.invalid(name, f"expected {n} entries (one per clip), got {length}")

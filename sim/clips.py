@@ -146,7 +146,7 @@ def _finger_xml(fixture: str, spec: ClipSpec, side: Literal["upper", "lower"]) -
       <body name="{name}" pos="0 {hinge_y:.6g} {hinge_z:.6g}">
         <joint name="{name}_hinge" type="hinge" axis="1 0 0" stiffness="{k:.6g}"
                damping="{0.01 * k:.6g}" armature="1e-6"
-               range="{-FINGER_RANGE_RAD if side == 'upper' else -FINGER_RANGE_RAD:.3g} {FINGER_RANGE_RAD:.3g}"/>
+               range="{-FINGER_RANGE_RAD if side == "upper" else -FINGER_RANGE_RAD:.3g} {FINGER_RANGE_RAD:.3g}"/>
         <geom name="{name}_plate" type="box" size="{spec.half_width_m:.6g} {plate_len / 2:.6g} {t / 2:.6g}"
               pos="0 {dy / 2:.6g} {dz / 2 + sign * t / 2:.6g}" euler="{plate_ang:.6g} 0 0" mass="0.002"/>
         <geom name="{name}_flare" type="box" size="{spec.half_width_m:.6g} {flare_len / 2:.6g} {t / 2:.6g}"
@@ -155,7 +155,9 @@ def _finger_xml(fixture: str, spec: ClipSpec, side: Literal["upper", "lower"]) -
       </body>"""
 
 
-def clip_body_xml(fixture: str, spec: ClipSpec, pos: tuple[float, float, float], yaw_rad: float) -> str:
+def clip_body_xml(
+    fixture: str, spec: ClipSpec, pos: tuple[float, float, float], yaw_rad: float
+) -> str:
     """MJCF ``<body>`` of one clip placed with its throat centre at ``pos`` (world).
 
     Geoms are named ``<fixture>_base``, ``_lip`` (C only), ``_rear``,

@@ -21,31 +21,69 @@ REFERENCE_MASS_KG = 2.0
 # approach speed under a push, v = f / D.
 FORCE_AXIS_DAMPING_NS_M = 50.0
 ROT_DAMPING_NMS_RAD = 3.0
+# Rotational counterpart of REFERENCE_MASS_KG [kg m^2].
+REFERENCE_INERTIA_KGM2 = 0.05
 
 
 @dataclass(frozen=True)
 class ImpedanceSetpoint:
-    """One arm's set-point in world coordinates, resolved from an MP command."""
+    """One arm's set-point in world coordinates, resolved from an MP command.
+
+    Build it with :meth:`make`, which turns stiffness and damping ratio into the
+    per-axis gains the 1 kHz law uses, once per set-point rather than per tick.
+    """
 
     pos_m: np.ndarray  # (3,) target position, world
     rot: np.ndarray  # (3, 3) target orientation, world
-    frame_rot: np.ndarray  # (3, 3) object frame orientation, world (axes of K)
-    stiffness_n_m: np.ndarray  # (3,) per object axis
-    rot_stiffness_nm_rad: np.ndarray  # (3,) per object axis
-    damping_ratio: float
+    frame6: np.ndarray  # (6, 6) blockdiag(R, R): object frame axes, world
+    stiffness6: np.ndarray  # (6,) [N/m, Nm/rad] per object axis
+    damping6: np.ndarray  # (6,) [Ns/m, Nms/rad] per object axis
     force_world_n: np.ndarray  # (3,) feed-forward force this tick, world
+
+    @staticmethod
+    def make(
+        pos_m: np.ndarray,
+        rot: np.ndarray,
+        frame_rot: np.ndarray,
+        stiffness_n_m: np.ndarray,
+        rot_stiffness_nm_rad: np.ndarray,
+        damping_ratio: float,
+    ) -> ImpedanceSetpoint:
+        k = np.asarray(stiffness_n_m, dtype=float)
+        kr = np.asarray(rot_stiffness_nm_rad, dtype=float)
+        d = np.where(
+            k > 0.0, 2.0 * damping_ratio * np.sqrt(k * REFERENCE_MASS_KG), FORCE_AXIS_DAMPING_NS_M
+        )
+        dr = np.where(
+            kr > 0.0,
+            2.0 * damping_ratio * np.sqrt(kr * REFERENCE_INERTIA_KGM2),
+            ROT_DAMPING_NMS_RAD,
+        )
+        frame6 = np.zeros((6, 6))
+        frame6[:3, :3] = frame_rot
+        frame6[3:, 3:] = frame_rot
+        return ImpedanceSetpoint(
+            pos_m=np.asarray(pos_m, dtype=float).copy(),
+            rot=np.asarray(rot, dtype=float).copy(),
+            frame6=frame6,
+            stiffness6=np.concatenate([k, kr]),
+            damping6=np.concatenate([d, dr]),
+            force_world_n=np.zeros(3),
+        )
+
+    @property
+    def frame_rot(self) -> np.ndarray:
+        return self.frame6[:3, :3]
 
 
 def orientation_error(rot: np.ndarray, rot_d: np.ndarray) -> np.ndarray:
-    """Rotation vector taking ``rot`` to ``rot_d``, world frame, (3,) [rad]."""
-    r_err = rot_d @ rot.T
-    cos = np.clip((np.trace(r_err) - 1.0) * 0.5, -1.0, 1.0)
-    angle = float(np.arccos(cos))
-    axis = np.array([r_err[2, 1] - r_err[1, 2], r_err[0, 2] - r_err[2, 0], r_err[1, 0] - r_err[0, 1]])
-    s = np.sin(angle)
-    if s < 1e-9:
-        return 0.5 * axis  # small-angle limit
-    return axis * (angle / (2.0 * s))
+    """Orientation error (3,) taking ``rot`` towards ``rot_d``, world frame.
+
+    ``sin(angle) * axis`` from the skew part of ``R_d R^T``: exact direction,
+    saturating magnitude, smooth everywhere but at half a turn.
+    """
+    m = rot_d @ rot.T
+    return 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
 
 
 def task_wrench(
@@ -53,33 +91,24 @@ def task_wrench(
 ) -> np.ndarray:
     """Impedance wrench at the end effector, world frame, (6,) [N, Nm].
 
+    Stiffness and damping are diagonal in the object frame.
+
     Args:
         sp: the set-point.
         pos_m: (3,) current EE position, world.
         rot: (3, 3) current EE orientation, world.
         twist: (6,) current EE twist [v, w], world.
     """
-    f_rot = sp.frame_rot
-    # Stiffness and damping are diagonal in the object frame.
-    e_obj = f_rot.T @ (sp.pos_m - pos_m)
-    v_obj = f_rot.T @ twist[:3]
-    k = sp.stiffness_n_m
-    d = np.where(
-        k > 0.0,
-        2.0 * sp.damping_ratio * np.sqrt(k * REFERENCE_MASS_KG),
-        FORCE_AXIS_DAMPING_NS_M,
-    )
-    force = f_rot @ (k * e_obj - d * v_obj) + sp.force_world_n
-    er_obj = f_rot.T @ orientation_error(rot, sp.rot)
-    w_obj = f_rot.T @ twist[3:]
-    kr = sp.rot_stiffness_nm_rad
-    dr = np.where(kr > 0.0, 2.0 * sp.damping_ratio * np.sqrt(kr * 0.05), ROT_DAMPING_NMS_RAD)
-    torque = f_rot @ (kr * er_obj - dr * w_obj)
-    return np.concatenate([force, torque])
+    err = np.concatenate([sp.pos_m - pos_m, orientation_error(rot, sp.rot)])
+    g = sp.frame6
+    wrench = g @ (sp.stiffness6 * (g.T @ err) - sp.damping6 * (g.T @ twist))
+    wrench[:3] += sp.force_world_n
+    return wrench
 
 
 def joint_torques(
     jac: np.ndarray,
+    jac_pinv_t: np.ndarray,
     wrench: np.ndarray,
     q: np.ndarray,
     dq: np.ndarray,
@@ -90,15 +119,15 @@ def joint_torques(
 
     Args:
         jac: (6, 7) EE Jacobian, world frame.
+        jac_pinv_t: (6, 7) ``(J J^T)^-1 J``, the transposed right pseudo-inverse
+            (shared with the wrench estimate).
         wrench: (6,) task wrench, world.
         q, dq: (7,) joint positions [rad] and velocities [rad/s].
         q_rest: (7,) nullspace rest posture [rad].
         bias: (7,) Coriolis + gravity torques the robot compensates [Nm].
     """
-    tau_task = jac.T @ wrench
-    # Dynamically inconsistent nullspace projector with the Jacobian
-    # pseudo-inverse, as in the Franka example controller.
-    jac_pinv = np.linalg.pinv(jac)
-    null = np.eye(7) - jac.T @ jac_pinv.T
-    tau_ns = null @ (NULLSPACE_STIFFNESS * (q_rest - q) - 2.0 * np.sqrt(NULLSPACE_STIFFNESS) * dq)
-    return tau_task + tau_ns + bias
+    # Dynamically inconsistent nullspace projector I - J^T (J^+)^T with the
+    # right pseudo-inverse J^+ = J^T (J J^T)^-1, as in the Franka example.
+    tau_posture = NULLSPACE_STIFFNESS * (q_rest - q) - 2.0 * np.sqrt(NULLSPACE_STIFFNESS) * dq
+    tau_ns = tau_posture - jac.T @ (jac_pinv_t @ tau_posture)
+    return jac.T @ wrench + tau_ns + bias

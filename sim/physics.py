@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -45,6 +46,8 @@ _INTERNAL_CONSTRAINTS = (
     int(mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT),
     int(mujoco.mjtConstraint.mjCNSTR_LIMIT_TENDON),
 )
+_INTERNAL_LO, _INTERNAL_HI = min(_INTERNAL_CONSTRAINTS), max(_INTERNAL_CONSTRAINTS)
+assert set(range(_INTERNAL_LO, _INTERNAL_HI + 1)) == set(_INTERNAL_CONSTRAINTS)
 
 
 def yaw_matrix(yaw_rad: float) -> np.ndarray:
@@ -72,15 +75,38 @@ class FixtureFrame:
         return self.pos_m - np.array([0.0, 0.0, self.fixture.dz_m])
 
 
-@dataclass(frozen=True)
-class ClipReading:
-    """Ground truth of one clip at one instant (evaluation only)."""
+class ClipTruth(NamedTuple):
+    """Ground truth of every clip at one instant (evaluation only), (clips,) each."""
 
-    touching_opening: bool
-    in_pocket: bool
-    at_rear_wall: bool
-    force_n: float  # magnitude of the total cable-clip contact force
-    resist_y_n: float  # that force on the cable along -y of the clip frame
+    touching_opening: np.ndarray  # bool: the cable touches the compliant fingers
+    touching_base: np.ndarray  # bool: the cable touches the base (C: its front lip)
+    in_pocket: np.ndarray  # bool: the cable's centre line is inside the pocket
+    at_rear_wall: np.ndarray  # bool: the cable touches the rear wall
+    force_n: np.ndarray  # magnitude of the total cable-clip contact force [N]
+    resist_y_n: np.ndarray  # that force on the cable along -y of the clip frame [N]
+
+
+class ArmKinematics(NamedTuple):
+    """One arm's state after a step, computed once and shared by its users.
+
+    A NamedTuple rather than a dataclass: it is built twice per 1 kHz tick.
+    """
+
+    q: np.ndarray  # (7,) [rad]
+    dq: np.ndarray  # (7,) [rad/s]
+    pos_m: np.ndarray  # (3,) TCP position, world
+    rot: np.ndarray  # (3, 3) TCP orientation, world
+    jac: np.ndarray  # (6, 7) TCP Jacobian [linear; angular], world
+    jac_pinv_t: np.ndarray  # (6, 7) (J J^T + eps I)^-1 J, the transposed right pseudo-inverse
+    twist: np.ndarray  # (6,) TCP twist, world
+    bias: np.ndarray  # (7,) gravity + Coriolis torques [Nm]
+
+
+# Sensor noise is drawn this many ticks at a time (same seed, same sequence).
+NOISE_BLOCK = 1000
+# Regularises (J J^T)^-1 near singular postures [m^2].
+JJT_EPS = 1e-8
+_EPS_I6 = JJT_EPS * np.eye(6)
 
 
 class _Arm:
@@ -125,7 +151,13 @@ class Cell:
         self._prev_vel = {n: np.zeros(3) for n in self.arms}
         self._acc = {n: np.zeros(3) for n in self.arms}
         self._jac = {n: np.zeros((6, self.model.nv)) for n in self.arms}
+        sensor = scene.sensor
+        self._noise_sigma = np.array([sensor.force_noise_n] * 3 + [sensor.torque_noise_nm] * 3)
+        self._noise_block = np.zeros((0, 6))
+        self._noise_next = 0
         self._tick = 0
+        self._kin: dict[str, tuple[int, ArmKinematics]] = {}
+        self._kin_stamp = 0
         self._external_tick = -1
         self._external = np.zeros(self.model.nv)
         self._place_hands_on_cable()
@@ -141,8 +173,10 @@ class Cell:
         b = sc.board
         cab = sc.cable.cable
         start = self.frames[sc.cable.start_fixture]
-        c_pos = start.pos_m - start.fixture.dz_m * np.array([0, 0, 1.0]) + start.rot[:, 1] * (
-            -sc.cable.approach_m
+        c_pos = (
+            start.pos_m
+            - start.fixture.dz_m * np.array([0, 0, 1.0])
+            + start.rot[:, 1] * (-sc.cable.approach_m)
         )
         c_quat = quat_wxyz(start.rot)
         n = sc.cable.segments
@@ -152,7 +186,10 @@ class Cell:
             for fr in self.frames.values()
         )
         eqs = []
-        for name, ends in (("left", range(GRASP_VERTICES)), ("right", range(n, n - GRASP_VERTICES, -1))):
+        for name, ends in (
+            ("left", range(GRASP_VERTICES)),
+            ("right", range(n, n - GRASP_VERTICES, -1)),
+        ):
             for i, v in enumerate(ends):
                 eqs.append(
                     f'<connect name="{name}_grasp_{i}" body1="cable_{v}" body2="{arms[name].grasp_body}" '
@@ -203,10 +240,34 @@ class Cell:
                     continue
                 part = gname[len(name) + 1 :]
                 self.geom_clip[g] = ci
+                # The C clip's rigid lip is the front of the base: a cable
+                # stopped there is blocked, not at the opening.
                 self.geom_part[g] = (
-                    PART_REAR if part == "rear" else PART_BASE if part == "base" else PART_OPENING
+                    PART_REAR
+                    if part == "rear"
+                    else PART_BASE
+                    if part in ("base", "lip")
+                    else PART_OPENING
                 )
         self.clip_body = np.array([m.body(n).id for n in self.clip_names])
+        frames = [self.frames[n] for n in self.clip_names]
+        r = self.scene.cable.cable.radius_m
+        self._clip_rot = np.array([f.rot for f in frames])  # (clips, 3, 3)
+        self._clip_origin_local = np.array([f.rot.T @ f.pos_m for f in frames])
+        self._clip_rot_cols = np.hstack([f.rot for f in frames])  # (3, clips * 3)
+        self._clip_origin_flat = self._clip_origin_local.reshape(-1)
+        # Per clip: |x| bound, y lower and upper bound, |z| bound of the pocket test.
+        self._pocket_box = np.array(
+            [
+                (
+                    f.fixture.spec.half_width_m,
+                    POCKET_ENTRY_FRACTION * r,
+                    f.fixture.spec.rear_wall_y_m,
+                    f.fixture.spec.pocket_half_height_m - POCKET_ENTRY_FRACTION * r,
+                )
+                for f in frames
+            ]
+        ).T  # (4, clips)
 
     def _place_hands_on_cable(self) -> None:
         """Solve IK so each TCP sits on its cable end, then bind the grasps there."""
@@ -224,6 +285,7 @@ class Cell:
         for arm in self.arms.values():
             self.bind_grasp(arm.name)
         mujoco.mj_forward(m, d)
+        self._kin_stamp += 1
 
     # -------------------------------------------------------------- kinematics
     def solve_ik(self, arm_name: str, pos: np.ndarray, rot: np.ndarray, iters: int = 200) -> float:
@@ -272,7 +334,9 @@ class Cell:
                 err = self.solve_ik(arm_name, pos, r_goal)
                 q = self.data.qpos[arm.qpos].copy()
                 # Prefer postures near the ready pose and far from the limits.
-                cost = float(np.sum((q - seed) ** 2) + np.sum(1.0 / (self._limit_margin(arm, q) + 1e-3)))
+                cost = float(
+                    np.sum((q - seed) ** 2) + np.sum(1.0 / (self._limit_margin(arm, q) + 1e-3))
+                )
                 cost += 1e6 if err > 1e-4 else 0.0
                 if best is None or cost < best[0]:
                     best = (cost, q)
@@ -324,9 +388,29 @@ class Cell:
         mujoco.mj_jacSite(self.model, self.data, jac[:3], jac[3:], a.site)
         return jac[:, a.dof].copy()
 
-    def ee_twist(self, arm: str, jac: np.ndarray | None = None) -> np.ndarray:
-        j = self.jacobian(arm) if jac is None else jac
-        return j @ self.dq(arm)
+    def kinematics(self, arm: str) -> ArmKinematics:
+        """The arm's kinematics at the current state (cached until the next step)."""
+        cached = self._kin.get(arm)
+        if cached is not None and cached[0] == self._kin_stamp:
+            return cached[1]
+        a = self.arms[arm]
+        d = self.data
+        jac_full = self._jac[arm]
+        mujoco.mj_jacSite(self.model, d, jac_full[:3], jac_full[3:], a.site)
+        jac = jac_full[:, a.dof]  # fancy indexing: a copy, as are q, dq, bias
+        dq = d.qvel[a.dof]
+        kin = ArmKinematics(
+            d.qpos[a.qpos],
+            dq,
+            d.site_xpos[a.site].copy(),
+            d.site_xmat[a.site].reshape(3, 3).copy(),
+            jac,
+            np.linalg.solve(jac @ jac.T + _EPS_I6, jac),
+            jac @ dq,
+            d.qfrc_bias[a.dof],
+        )
+        self._kin[arm] = (self._kin_stamp, kin)
+        return kin
 
     def bias_torques(self, arm: str) -> np.ndarray:
         """Gravity + Coriolis torques (7,) [Nm] the robot model compensates."""
@@ -337,7 +421,16 @@ class Cell:
         a = self.arms[arm]
         return self.data.actuator_force[a.act].copy()
 
-    def external_wrench_estimate(self, arm: str, jac: np.ndarray) -> np.ndarray:
+    def _noise(self) -> np.ndarray:
+        """Next (6,) sensor-noise sample; drawn in blocks (one RNG call per block)."""
+        if self._noise_next >= len(self._noise_block):
+            self._noise_block = self.rng.normal(0.0, 1.0, (NOISE_BLOCK, 6)) * self._noise_sigma
+            self._noise_next = 0
+        row = self._noise_block[self._noise_next]
+        self._noise_next += 1
+        return row
+
+    def external_wrench_estimate(self, arm: str, kin: ArmKinematics | None = None) -> np.ndarray:
         """``O_F_ext_hat_K`` (6,): the wrench the robot exerts on its environment.
 
         The true external joint torques are what the constraints (grasp,
@@ -347,15 +440,13 @@ class Cell:
         sensor noise (``scene.sensor``).
         """
         a = self.arms[arm]
+        kin = self.kinematics(arm) if kin is None else kin
         tau_ext = self._external_constraint_torques()[a.dof]
         # J^T F = tau  =>  F = (J J^T)^-1 J tau; the sign turns the force on
         # the robot into the force the robot exerts (libfranka's convention).
-        f_on_robot = np.linalg.solve(jac @ jac.T + 1e-8 * np.eye(6), jac @ tau_ext)
-        s = self.scene.sensor
-        wrench = -f_on_robot
-        wrench[:3] += s.model_error_mass_kg * self._acc[arm]
-        wrench[:3] += self.rng.normal(0.0, s.force_noise_n, 3) if s.force_noise_n else 0.0
-        wrench[3:] += self.rng.normal(0.0, s.torque_noise_nm, 3) if s.torque_noise_nm else 0.0
+        f_on_robot = kin.jac_pinv_t @ tau_ext
+        wrench = self._noise() - f_on_robot
+        wrench[:3] += self.scene.sensor.model_error_mass_kg * self._acc[arm]
         return wrench
 
     def _external_constraint_torques(self) -> np.ndarray:
@@ -370,7 +461,8 @@ class Cell:
         n = d.nefc
         if n:
             f = d.efc_force[:n].copy()
-            f[np.isin(d.efc_type[:n], _INTERNAL_CONSTRAINTS)] = 0.0
+            t = d.efc_type[:n]
+            f[(t >= _INTERNAL_LO) & (t <= _INTERNAL_HI)] = 0.0
             mujoco.mj_mulJacTVec(m, d, self._external, f)
         else:
             self._external[:] = 0.0
@@ -385,26 +477,25 @@ class Cell:
         plus gravity compensation); finite ones are clipped to the joint limits.
         """
         a = self.arms[arm]
-        ok = True
-        if not np.all(np.isfinite(tau)):
-            tau = self.bias_torques(arm)
-            ok = False
-        clipped = np.clip(tau, -a.tau_max, a.tau_max)
-        if np.any(clipped != tau):
-            ok = False
-        self.data.ctrl[a.act] = clipped
-        return ok
+        if not math.isfinite(float(tau.sum())):
+            self.data.ctrl[a.act] = np.clip(self.bias_torques(arm), -a.tau_max, a.tau_max)
+            return False
+        peak = float(np.abs(tau / a.tau_max).max())
+        if peak > 1.0:
+            self.data.ctrl[a.act] = np.clip(tau, -a.tau_max, a.tau_max)
+            return False
+        self.data.ctrl[a.act] = tau
+        return True
 
     def step(self) -> None:
         """Advance one control period (``scene.substeps`` physics steps)."""
         for _ in range(self.scene.substeps):
             mujoco.mj_step(self.model, self.data)
         self._tick += 1
+        self._kin_stamp += 1
         dt = self.scene.control_period_s
-        for name, a in self.arms.items():
-            jac = self._jac[name]
-            mujoco.mj_jacSite(self.model, self.data, jac[:3], None, a.site)
-            v = jac[:3, a.dof] @ self.data.qvel[a.dof]
+        for name in self.arms:
+            v = self.kinematics(name).twist[:3]
             self._acc[name] = (v - self._prev_vel[name]) / dt
             self._prev_vel[name] = v
 
@@ -417,62 +508,48 @@ class Cell:
         """(N+1, 3) cable vertex positions, world, ordered from the left hand."""
         return self.data.xpos[self.vert_bodies].copy()
 
-    def clip_truth(self) -> list[ClipReading]:
+    def clip_truth(self) -> ClipTruth:
         """Per clip: opening touched, cable in the pocket, rear wall pressed (physics)."""
         m, d = self.model, self.data
         n = len(self.clip_names)
         touch = np.zeros(n, bool)
+        base = np.zeros(n, bool)
         rear = np.zeros(n, bool)
         force = np.zeros((n, 3))
         ncon = d.ncon
         if ncon:
             geoms = d.contact.geom[:ncon]
+            flex = d.contact.flex[:ncon]
+            # Cable-clip contacts: one side a clip geom, the other the cable flex.
+            clip0 = np.where(geoms[:, 0] >= 0, self.geom_clip[geoms[:, 0]], -1)
+            clip1 = np.where(geoms[:, 1] >= 0, self.geom_clip[geoms[:, 1]], -1)
+            hits = np.nonzero(
+                ((clip0 >= 0) & (flex[:, 1] >= 0)) | ((clip1 >= 0) & (flex[:, 0] >= 0))
+            )[0]
             f6 = np.zeros(6)
-            for k in np.nonzero((geoms[:, 0] >= 0) | (geoms[:, 1] >= 0))[0]:
-                g0, g1 = geoms[k]
-                side = 0 if g0 >= 0 and self.geom_clip[g0] >= 0 else 1 if g1 >= 0 and self.geom_clip[g1] >= 0 else -1
-                if side < 0:
-                    continue
-                other_flex = d.contact.flex[k][1 - side]
-                if other_flex < 0:
-                    continue
-                g = geoms[k][side]
+            for k in hits:
+                side = 0 if clip0[k] >= 0 else 1
+                g = geoms[k, side]
                 ci = self.geom_clip[g]
-                part = self.geom_part[g]
                 mujoco.mj_contactForce(m, d, int(k), f6)
                 fw = d.contact.frame[k].reshape(3, 3).T @ f6[:3]
-                # The force acts on the second object along +normal.
-                on_cable = fw if side == 0 else -fw
-                force[ci] += on_cable
-                if part == PART_REAR:
-                    rear[ci] = True
-                elif part == PART_OPENING:
-                    touch[ci] = True
-        pts = self.cable_points()
-        mids = 0.5 * (pts[1:] + pts[:-1])
-        allp = np.vstack([pts, mids])
-        r = self.scene.cable.cable.radius_m
-        out = []
-        for ci, name in enumerate(self.clip_names):
-            fr = self.frames[name]
-            spec = fr.fixture.spec
-            local = (allp - fr.pos_m) @ fr.rot
-            inside = (
-                (np.abs(local[:, 0]) < spec.half_width_m)
-                & (local[:, 1] > POCKET_ENTRY_FRACTION * r)
-                & (local[:, 1] < spec.rear_wall_y_m)
-                & (np.abs(local[:, 2]) < spec.pocket_half_height_m - POCKET_ENTRY_FRACTION * r)
-            )
-            out.append(
-                ClipReading(
-                    touching_opening=bool(touch[ci]),
-                    in_pocket=bool(inside.any()),
-                    at_rear_wall=bool(rear[ci]),
-                    force_n=float(np.linalg.norm(force[ci])),
-                    resist_y_n=float(-force[ci] @ fr.rot[:, 1]),
-                )
-            )
-        return out
+                # The contact force acts on the second object along +normal.
+                force[ci] += fw if side == 0 else -fw
+                part = self.geom_part[g]
+                rear[ci] |= part == PART_REAR
+                touch[ci] |= part == PART_OPENING
+                base[ci] |= part == PART_BASE
+        pts = d.xpos[self.vert_bodies]
+        allp = np.vstack([pts, 0.5 * (pts[1:] + pts[:-1])])
+        # Every point in every clip's object frame with one product: (points, clips * 3).
+        local = allp @ self._clip_rot_cols - self._clip_origin_flat
+        ax = np.abs(local[:, 0::3])
+        ly = local[:, 1::3]
+        az = np.abs(local[:, 2::3])
+        box = self._pocket_box
+        inside = ((ax < box[0]) & (ly > box[1]) & (ly < box[2]) & (az < box[3])).any(axis=0)
+        resist = -np.einsum("ck,ck->c", force, self._clip_rot[:, :, 1])
+        return ClipTruth(touch, base, inside, rear, np.linalg.norm(force, axis=1), resist)
 
 
 def _rot_err(r: np.ndarray, r_d: np.ndarray) -> np.ndarray:

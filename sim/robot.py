@@ -16,6 +16,7 @@ import numpy as np
 from common.messages import MPCommand
 from common.profiles import PROFILES, profile_fraction
 from sim.impedance import ImpedanceSetpoint, joint_torques, task_wrench
+from sim.physics import ArmKinematics
 
 # Limits a command must respect; a real cell refuses what is outside them.
 MAX_STIFFNESS_N_M = 4000.0
@@ -76,11 +77,16 @@ def check_command(cmd: MPCommand, base_pos_m: np.ndarray) -> list[Rejection]:
         out.append(Rejection("velocity_m_s", f"speed {speed:.3g} m/s above {MAX_SPEED_M_S} m/s"))
     peak = np.array(cmd.force_n, dtype=float)
     peak[cmd.profile_axis] += cmd.profile_f_max_n
-    if float(np.linalg.norm(peak)) > MAX_FORCE_N or float(np.linalg.norm(cmd.force_n)) > MAX_FORCE_N:
+    if (
+        float(np.linalg.norm(peak)) > MAX_FORCE_N
+        or float(np.linalg.norm(cmd.force_n)) > MAX_FORCE_N
+    ):
         out.append(Rejection("force_n", f"peak feed-forward force above {MAX_FORCE_N} N"))
     if cmd.profile not in PROFILES:
         out.append(Rejection("profile", f"{cmd.profile!r} is not one of {PROFILES}"))
-    elif cmd.profile != "constant" and not MIN_RISE_TIME_S <= cmd.profile_t_rise_s <= MAX_RISE_TIME_S:
+    elif (
+        cmd.profile != "constant" and not MIN_RISE_TIME_S <= cmd.profile_t_rise_s <= MAX_RISE_TIME_S
+    ):
         out.append(
             Rejection(
                 "profile_t_rise_s",
@@ -95,7 +101,9 @@ def check_command(cmd: MPCommand, base_pos_m: np.ndarray) -> list[Rejection]:
         target = cmd.frame_pos_m + quat_to_mat(cmd.frame_quat_wxyz) @ cmd.target_pos_m
         reach = float(np.linalg.norm(target - base_pos_m))
         if reach > PANDA_REACH_M:
-            out.append(Rejection("target_pos_m", f"{reach:.3f} m from the base, beyond {PANDA_REACH_M} m"))
+            out.append(
+                Rejection("target_pos_m", f"{reach:.3f} m from the base, beyond {PANDA_REACH_M} m")
+            )
     return out
 
 
@@ -118,6 +126,8 @@ class ArmController:
         self._frame_rot = np.eye(3)
         self._target = np.zeros(3)
         self._ff_world = np.zeros(6)
+        self._force_obj = np.zeros(3)
+        self._velocity_world: np.ndarray | None = None
 
     # ------------------------------------------------------------- set-points
     def hold(self, pos_m: np.ndarray, rot: np.ndarray) -> None:
@@ -126,14 +136,15 @@ class ArmController:
         self.mp_id = 0
         self._frame_rot = np.eye(3)
         self._target = np.asarray(pos_m, dtype=float).copy()
-        self._sp = ImpedanceSetpoint(
-            pos_m=self._target,
-            rot=np.asarray(rot, dtype=float).copy(),
-            frame_rot=self._frame_rot,
-            stiffness_n_m=np.full(3, HOLD_STIFFNESS_N_M),
-            rot_stiffness_nm_rad=np.full(3, HOLD_ROT_STIFFNESS_NM_RAD),
-            damping_ratio=1.0,
-            force_world_n=np.zeros(3),
+        self._ff_world = np.zeros(6)
+        self._velocity_world = None
+        self._sp = ImpedanceSetpoint.make(
+            self._target,
+            rot,
+            self._frame_rot,
+            np.full(3, HOLD_STIFFNESS_N_M),
+            np.full(3, HOLD_ROT_STIFFNESS_NM_RAD),
+            1.0,
         )
 
     @property
@@ -152,19 +163,21 @@ class ArmController:
         if np.trace(flipped.T @ rot_now) > np.trace(target_rot.T @ rot_now):
             target_rot = flipped
         self.cmd = cmd
+        self._force_obj = np.array(cmd.force_n, dtype=float)
+        v = frame_rot @ np.asarray(cmd.velocity_m_s, dtype=float)
+        self._velocity_world = v if np.any(v) else None
         self.mp_id = cmd.mp_id
         self.commander = cmd.commander
         self._t0 = now_s
         self._frame_rot = frame_rot
         self._target = cmd.frame_pos_m + frame_rot @ cmd.target_pos_m
-        self._sp = ImpedanceSetpoint(
-            pos_m=self._target,
-            rot=target_rot,
-            frame_rot=frame_rot,
-            stiffness_n_m=np.asarray(cmd.stiffness_n_m, dtype=float),
-            rot_stiffness_nm_rad=np.asarray(cmd.rot_stiffness_nm_rad, dtype=float),
-            damping_ratio=float(cmd.damping_ratio),
-            force_world_n=np.zeros(3),
+        self._sp = ImpedanceSetpoint.make(
+            self._target,
+            target_rot,
+            frame_rot,
+            cmd.stiffness_n_m,
+            cmd.rot_stiffness_nm_rad,
+            float(cmd.damping_ratio),
         )
         return []
 
@@ -174,50 +187,33 @@ class ArmController:
         cmd = self.cmd
         if cmd is None:
             return np.zeros(3)
-        f = np.array(cmd.force_n, dtype=float)
-        f[cmd.profile_axis] += cmd.profile_f_max_n * profile_fraction(
-            cmd.profile, now_s - self._t0, cmd.profile_t_rise_s
-        )
+        f = self._force_obj.copy()
+        if cmd.profile_f_max_n:
+            f[cmd.profile_axis] += cmd.profile_f_max_n * profile_fraction(
+                cmd.profile, now_s - self._t0, cmd.profile_t_rise_s
+            )
         return f
 
-    def torques(
-        self,
-        now_s: float,
-        dt_s: float,
-        q: np.ndarray,
-        dq: np.ndarray,
-        pos_m: np.ndarray,
-        rot: np.ndarray,
-        jac: np.ndarray,
-        bias: np.ndarray,
-    ) -> np.ndarray:
+    def torques(self, now_s: float, dt_s: float, kin: ArmKinematics) -> np.ndarray:
         """Joint torques (7,) for this tick; also updates ``ff_wrench_world``."""
+        pos_m, rot = kin.pos_m, kin.rot
         if self._sp is None:
             self.hold(pos_m, rot)
         sp = self._sp
         assert sp is not None
-        cmd = self.cmd
-        if cmd is not None and np.any(cmd.velocity_m_s):
-            step = self._frame_rot @ np.asarray(cmd.velocity_m_s) * dt_s
+        if self._velocity_world is not None:
+            step = self._velocity_world * dt_s
             nxt = self._target + step
             lead = nxt - pos_m
             if np.linalg.norm(lead) <= MAX_TARGET_LEAD_M or np.dot(lead, step) < 0:
                 self._target = nxt
         f_world = self._frame_rot @ self.feedforward_obj(now_s)
-        sp = ImpedanceSetpoint(
-            pos_m=self._target,
-            rot=sp.rot,
-            frame_rot=sp.frame_rot,
-            stiffness_n_m=sp.stiffness_n_m,
-            rot_stiffness_nm_rad=sp.rot_stiffness_nm_rad,
-            damping_ratio=sp.damping_ratio,
-            force_world_n=f_world,
-        )
-        self._sp = sp
-        self._ff_world = np.concatenate([f_world, np.zeros(3)])
-        twist = jac @ dq
-        wrench = task_wrench(sp, pos_m, rot, twist)
-        return joint_torques(jac, wrench, q, dq, self.q_rest, bias)
+        # Updated in place: no allocation per tick.
+        sp.pos_m[:] = self._target
+        sp.force_world_n[:] = f_world
+        self._ff_world[:3] = f_world
+        wrench = task_wrench(sp, pos_m, rot, kin.twist)
+        return joint_torques(kin.jac, kin.jac_pinv_t, wrench, kin.q, kin.dq, self.q_rest, kin.bias)
 
     @property
     def ff_wrench_world(self) -> np.ndarray:

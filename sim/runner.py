@@ -7,7 +7,7 @@ server, the physics tests and the benchmark drive the same object.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -18,10 +18,10 @@ from sim.robot import ArmController, Rejection
 # control_command_success_rate is taken over this many recent ticks, as
 # libfranka does over its last 100 commands.
 SUCCESS_WINDOW_TICKS = 100
+_HOMOGENEOUS = np.eye(4)
 
 
-@dataclass(frozen=True)
-class ArmSnapshot:
+class ArmSnapshot(NamedTuple):
     """What one arm reports after a tick (libfranka RobotState names)."""
 
     q_rad: np.ndarray  # (7,)
@@ -44,12 +44,14 @@ class CellRunner:
         self.tick_count = 0
         self.controllers: dict[str, ArmController] = {}
         self._ok: dict[str, deque[bool]] = {}
+        self._ok_count: dict[str, int] = {}
         for name, arm in cell.arms.items():
             ctl = ArmController(np.array(arm.spec.base_pos), cell.q(name))
             pos, rot = cell.ee_pose(name)
             ctl.hold(pos, rot)
             self.controllers[name] = ctl
             self._ok[name] = deque([True] * SUCCESS_WINDOW_TICKS, maxlen=SUCCESS_WINDOW_TICKS)
+            self._ok_count[name] = SUCCESS_WINDOW_TICKS
 
     @property
     def time_s(self) -> float:
@@ -79,33 +81,32 @@ class CellRunner:
         now = cell.time_s
         dt = cell.scene.control_period_s
         for name, ctl in self.controllers.items():
-            pos, rot = cell.ee_pose(name)
-            jac = cell.jacobian(name)
-            tau = ctl.torques(now, dt, cell.q(name), cell.dq(name), pos, rot, jac, cell.bias_torques(name))
-            self._ok[name].append(cell.apply_torques(name, tau))
+            tau = ctl.torques(now, dt, cell.kinematics(name))
+            ok = cell.apply_torques(name, tau)
+            window = self._ok[name]
+            self._ok_count[name] += int(ok) - int(window[0])
+            window.append(ok)
         cell.step()
         self.tick_count += 1
         return {name: self.snapshot(name) for name in self.controllers}
 
     def snapshot(self, name: str) -> ArmSnapshot:
         cell = self.cell
-        pos, rot = cell.ee_pose(name)
-        jac = cell.jacobian(name)
-        dq = cell.dq(name)
-        t = np.eye(4)
-        t[:3, :3] = rot
-        t[:3, 3] = pos
+        kin = cell.kinematics(name)
+        t = _HOMOGENEOUS.copy()
+        t[:3, :3] = kin.rot
+        t[:3, 3] = kin.pos_m
         ok = self._ok[name]
         ctl = self.controllers[name]
         return ArmSnapshot(
-            q_rad=cell.q(name),
-            dq_rad_s=dq,
+            q_rad=kin.q,
+            dq_rad_s=kin.dq,
             tau_J_Nm=cell.measured_torques(name),
             O_T_EE=t,
-            O_dP_EE=jac @ dq,
-            O_F_ext_hat_K=cell.external_wrench_estimate(name, jac),
+            O_dP_EE=kin.twist,
+            O_F_ext_hat_K=cell.external_wrench_estimate(name, kin),
             O_F_ff_K=ctl.ff_wrench_world,
-            control_command_success_rate=sum(ok) / len(ok),
+            control_command_success_rate=self._ok_count[name] / len(ok),
             mp_id=ctl.mp_id,
             grasping=cell.grasping(name),
         )

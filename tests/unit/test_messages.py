@@ -84,6 +84,7 @@ def make_clip_truth(rng: np.random.Generator) -> ClipTruth:
         seq=10,
         clips=("clip_a", "clip_b", "clip_c"),
         touching_opening=np.array([True, False, False]),
+        touching_base=np.array([False, False, True]),
         in_pocket=np.array([False, True, False]),
         at_rear_wall=np.array([False, True, False]),
         force_n=rng.uniform(0.0, 5.0, size=3),
@@ -204,6 +205,7 @@ def test_lists_and_numpy_scalars_are_accepted_and_normalised() -> None:
         seq=0,
         clips=["a"],  # type: ignore[arg-type]
         touching_opening=[True],  # type: ignore[arg-type]
+        touching_base=[False],  # type: ignore[arg-type]
         in_pocket=[False],  # type: ignore[arg-type]
         at_rear_wall=[False],  # type: ignore[arg-type]
         force_n=[2],  # type: ignore[arg-type]
@@ -239,6 +241,7 @@ def test_an_empty_clip_truth_is_valid() -> None:
         seq=0,
         clips=(),
         touching_opening=np.zeros(0, dtype=bool),
+        touching_base=np.zeros(0, dtype=bool),
         in_pocket=np.zeros(0, dtype=bool),
         at_rear_wall=np.zeros(0, dtype=bool),
         force_n=np.zeros(0),

@@ -1,0 +1,286 @@
+"""A short pushing demo: start the cell, push the cable into one clip, say what happened.
+
+It starts the simulator as its own process (or uses a running one with
+``--connect``), commands the clip-fixing primitives over zenoh as a commander
+would — stretch, contact at a constant 6 N, pause, insertion rising to F_push —
+and prints a timeline of what the physics did (ground truth) next to the force
+the arms measured (``O_F_ext_hat_K``). It runs the primitives on fixed timing,
+with no contact estimation, so a cable that snaps in is pushed on into the rear
+wall: the overforce the estimator exists to prevent.
+
+    clipfix-demo                      # C3 at P4 (δz = 0), nominal height
+    clipfix-demo --fixture P2         # C1 with δz = +3 mm: entry blockage
+    clipfix-demo --fixture P1         # U1 with δz = -10 mm: missed contact
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common.bus import BusConfig, ZenohBus, add_bus_arguments
+from common.errors import ClipFixError
+from common.keys import Keys
+from common.messages import ArmState, ClipTruth, SimStatus
+from services.core.primitives import FixtureFrame, SkillParams, object_coords, set_points
+from services.processes import Child, free_port, python_module, spawn
+from sim.scene import load_scene
+
+COMMANDER = "demo"
+SIM_START_TIMEOUT_S = 60.0
+CONTACT_MAX_S = 3.0
+# The contact MP ends once the hands have stopped: slower than this [m/s] ...
+SETTLED_SPEED_M_S = 0.002
+# ... for this long [s].
+SETTLED_FOR_S = 0.1
+STRETCH_S = 0.3
+PAUSE_S = 0.3
+FIXED_S = 0.5
+
+
+@dataclass
+class Observer:
+    """Collects the latest arm states and the truth transitions (bus threads)."""
+
+    frame: FixtureFrame
+    clip_index: int = -1
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    states: dict[str, ArmState] = field(default_factory=dict)
+    events: list[tuple[float, str, float]] = field(default_factory=list)
+    f_peak_true: float = 0.0
+    f_peak_meas: float = 0.0
+    _last: tuple[bool, bool, bool, bool] = (False, False, False, False)
+    statuses: list[SimStatus] = field(default_factory=list)
+
+    def measured_fc(self) -> float:
+        """f_c along the insertion axis: both arms' O_F_ext_hat_K, summed [N]."""
+        with self.lock:
+            states = list(self.states.values())
+        y = _axis(self.frame, 1)
+        return float(sum(y @ s.O_F_ext_hat_K[:3] for s in states))
+
+    def sim_time(self) -> float:
+        with self.lock:
+            return max((s.stamp_ns for s in self.states.values()), default=0) * 1e-9
+
+    def on_state(self, msg: object) -> None:
+        assert isinstance(msg, ArmState)
+        with self.lock:
+            self.states[msg.arm] = msg
+
+    def on_truth(self, msg: object) -> None:
+        assert isinstance(msg, ClipTruth)
+        i = self.clip_index
+        if i < 0:
+            i = self.clip_index = msg.clips.index(self.frame.name)
+        now = (
+            bool(msg.touching_opening[i]),
+            bool(msg.touching_base[i]),
+            bool(msg.in_pocket[i]),
+            bool(msg.at_rear_wall[i]),
+        )
+        meas = self.measured_fc()
+        with self.lock:
+            t = msg.stamp_ns * 1e-9
+            if not now[2]:
+                self.f_peak_true = max(self.f_peak_true, float(msg.force_n[i]))
+                self.f_peak_meas = max(self.f_peak_meas, meas)
+            names = (
+                "touches the opening",
+                "touches the base",
+                "enters the pocket",
+                "presses the rear wall",
+            )
+            for flag, was, name in zip(now, self._last, names, strict=True):
+                if flag and not was:
+                    self.events.append((t, f"cable {name}", meas))
+            self._last = now
+
+    def on_status(self, msg: object) -> None:
+        assert isinstance(msg, SimStatus)
+        if msg.level != "info":
+            with self.lock:
+                self.statuses.append(msg)
+
+
+def _axis(frame: FixtureFrame, i: int) -> np.ndarray:
+    w, x, y, z = frame.quat_wxyz
+    rot = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    return rot[:, i]
+
+
+def wait_sim_time(obs: Observer, seconds: float, timeout_s: float = 60.0) -> None:
+    """Wait for ``seconds`` of simulated time (works on either clock)."""
+    t_end = obs.sim_time() + seconds
+    deadline = time.monotonic() + timeout_s
+    while obs.sim_time() < t_end:
+        if time.monotonic() > deadline:
+            raise TimeoutError("the simulator stopped publishing arm state")
+        time.sleep(0.002)
+
+
+def run_demo(
+    bus: ZenohBus, keys: Keys, frame: FixtureFrame, p: SkillParams, out: list[str]
+) -> Observer:
+    obs = Observer(frame)
+    bus.subscribe(keys.arm_state_all(), obs.on_state)
+    bus.subscribe(keys.sim_truth(), obs.on_truth)
+    bus.subscribe(keys.sim_status(), obs.on_status)
+    pubs = {a: bus.publisher(keys.arm_command(a), drop=False) for a in ("left", "right")}
+    bus.declare_alive(keys.alive("commander", COMMANDER))
+    wait_sim_time(obs, 0.05)
+    mp_id = 0
+
+    def send(mp: str, note: str, **kw: object) -> None:
+        nonlocal mp_id
+        mp_id += 1
+        for cmd in set_points(mp, frame, p, commander=COMMANDER, mp_id=mp_id, **kw):  # type: ignore[arg-type]
+            pubs[cmd.arm].put(cmd)
+        out.append(f"t={obs.sim_time():7.3f} s  {mp:9s} {note}")
+
+    send("stretch", f"stretch ±{p.f_stretch_n:.1f} N along x")
+    wait_sim_time(obs, STRETCH_S)
+    send(
+        "contact",
+        f"constant push {p.f_push_contact_n:.1f} N along +y at height {p.height_m * 1e3:+.1f} mm",
+    )
+    t0 = obs.sim_time()
+    moved = False
+    settled_since = None
+    while obs.sim_time() - t0 < CONTACT_MAX_S:
+        wait_sim_time(obs, 0.01)
+        with obs.lock:
+            speed = max(float(np.linalg.norm(s.O_dP_EE[:3])) for s in obs.states.values())
+        moved = moved or speed > 5 * SETTLED_SPEED_M_S
+        if moved and speed < SETTLED_SPEED_M_S:
+            settled_since = settled_since or obs.sim_time()
+            if obs.sim_time() - settled_since > SETTLED_FOR_S:
+                break
+        else:
+            settled_since = None
+    cei = obs.measured_fc() / p.f_push_contact_n
+    out.append(f"t={obs.sim_time():7.3f} s            CEI f_c/f_push = {cei:.2f}")
+    send("pause", "hold the push until the hands are still")
+    wait_sim_time(obs, PAUSE_S)
+    send("insertion", f"push 0 -> {p.F_push_n:.0f} N, {p.profile} over {p.T_push_s:.1f} s")
+    wait_sim_time(obs, p.T_push_s)
+    with obs.lock:
+        hold = {a: float(object_coords(frame, s.O_T_EE[12:15])[1]) for a, s in obs.states.items()}
+    send("fixed", "forces removed, hold", hold_y_m=hold)
+    wait_sim_time(obs, FIXED_S)
+    return obs
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="clipfix-demo", description=__doc__.split("\n\n")[0])
+    p.add_argument("--scene", help="scene TOML file (default: the built-in Table III board)")
+    p.add_argument("--fixture", default="P4", help="fixture to push into (default: P4)")
+    p.add_argument(
+        "--height-mm", type=float, default=0.0, help="hand height x_h^z above the design height"
+    )
+    p.add_argument("--F-push", dest="F_push", type=float, default=20.0, help="insertion push [N]")
+    p.add_argument(
+        "--T-push", dest="T_push", type=float, default=3.0, help="insertion rise time [s]"
+    )
+    p.add_argument("--profile", choices=("linear", "log", "exp"), default="linear")
+    p.add_argument("--clock", choices=("realtime", "free"), default="realtime")
+    p.add_argument("--cell", default="demo")
+    add_bus_arguments(p, default_connect=())
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(name)s %(levelname)s %(message)s")
+    try:
+        scene = load_scene(args.scene)
+        pos, quat = scene.design_frame(args.fixture)
+        keys = Keys(args.cell)
+        params = SkillParams(
+            height_m=args.height_mm * 1e-3,
+            F_push_n=args.F_push,
+            T_push_s=args.T_push,
+            profile=args.profile,
+            half_span_m=scene.cable.length_m / 2,
+            approach_m=scene.cable.approach_m,
+        )
+    except ClipFixError as exc:
+        print(f"clipfix-demo: {exc}", file=sys.stderr)
+        return 2
+    frame = FixtureFrame(args.fixture, pos, quat)
+    fixture = scene.fixture(args.fixture)
+    sim: Child | None = None
+    connect = tuple(args.bus_connect)
+    if not connect:
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        argv = [
+            "--listen",
+            endpoint,
+            "--cell",
+            args.cell,
+            "--clock",
+            args.clock,
+            "--start-fixture",
+            args.fixture,
+            "--log-level",
+            "ERROR",
+        ]
+        if args.scene:
+            argv += ["--scene", args.scene]
+        sim = spawn("sim", python_module("services.sim_server", *argv))
+        connect = (endpoint,)
+    out: list[str] = []
+    try:
+        with ZenohBus(BusConfig(connect=connect)) as bus:
+            if not bus.wait_alive(keys.alive("sim", "sim"), SIM_START_TIMEOUT_S):
+                print("clipfix-demo: the simulator did not come up", file=sys.stderr)
+                return 1
+            print(
+                f"pushing the {scene.cable.variant} cable into {args.fixture} "
+                f"({fixture.clip}, δz = {fixture.dz_m * 1e3:+.0f} mm, unknown to the commander)"
+            )
+            obs = run_demo(bus, keys, frame, params, out)
+    finally:
+        if sim is not None:
+            sim.stop()
+    for t, what, meas in obs.events:
+        out.append(f"t={t:7.3f} s  truth     {what:26s} (arms measure f_c = {meas:5.2f} N)")
+    out.sort(key=lambda line: float(line.split("=")[1].split()[0]))
+    print("\n".join(out))
+    names = [e[1] for e in obs.events]
+    if "cable enters the pocket" in names:
+        outcome = "inserted"
+        if "cable presses the rear wall" in names:
+            outcome += (
+                ", then pushed on into the rear wall (overforce: no estimator removed the force)"
+            )
+    elif "cable touches the base" in names:
+        outcome = "entry blockage: the base stopped the cable below the opening"
+    elif "cable touches the opening" in names:
+        outcome = "entry blockage: the push could not open the clip"
+    else:
+        outcome = "missed contact: the cable passed over the clip"
+    print(
+        f"peak contact force before insertion: {obs.f_peak_true:.2f} N "
+        f"(arms measured {obs.f_peak_meas:.2f} N)"
+    )
+    for st in obs.statuses:
+        print(f"sim {st.level}: {st.code} {st.arm} {st.field} {st.message}")
+    print(f"outcome: {outcome}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,437 @@
+"""The simulator process: the robot side of an FCI split for the two Panda arms.
+
+It runs the arms' own 1 kHz loop (``sim.runner.CellRunner``), takes MP
+set-points and gripper commands from the bus, publishes each arm's state and
+the clips' ground truth every tick, and enforces the cell's safety rules:
+refused commands are reported on the status key and leave the last valid
+set-point in force; an arm whose commander's liveliness token disappears stops
+pushing and holds.
+
+    clipfix-sim --scene sim/assets/table3.toml --listen tcp/127.0.0.1:7447
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import gc
+import logging
+import os
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from common.bus import DEFAULT_ENDPOINT, Bus, BusConfig, Shutdown, ZenohBus, add_bus_arguments
+from common.errors import ClipFixError
+from common.keys import Keys
+from common.messages import ArmState, ClipTruth, GripperCommand, MPCommand, SimStatus
+from sim.physics import Cell
+from sim.runner import ArmSnapshot, CellRunner
+from sim.scene import load_scene
+
+logger = logging.getLogger("clipfix.sim")
+
+SIM_ROLE = "sim"
+COMMANDER_ROLE = "commander"
+# A commander whose liveliness token has not been seen this long after its
+# first accepted command is treated as gone [s].
+COMMANDER_GRACE_S = 0.5
+# A tick later than this counts as late [s] (the benchmark's threshold).
+LATE_TICK_S = 0.0015
+# After a stall longer than this the schedule restarts from now instead of
+# bursting to catch up [s]: simulated time never runs faster than real time.
+REANCHOR_AFTER_S = 0.02
+STATS_WINDOW_TICKS = 60_000
+STATUS_PERIOD_S = 1.0
+INBOX_DEPTH = 256
+PR_SET_TIMERSLACK = 29
+# Below the kernel's own threads (50) so the loop cannot starve them.
+RT_PRIORITY = 20
+
+
+def make_realtime(priority: int) -> list[str]:
+    """Best-effort real-time setup of the calling process; returns what failed.
+
+    Like libfranka's ``RealtimeConfig::kIgnore``: try SCHED_FIFO and a 1 ns
+    timer slack, and keep running (with a warning) where the OS refuses.
+    The collector is frozen and slowed so no GC pause lands inside a tick.
+    """
+    failed = []
+    if not set_timer_slack_ns(1):
+        failed.append("timer slack")
+    if priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as exc:
+            failed.append(f"SCHED_FIFO priority {priority} ({exc})")
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(50_000, 50, 100)
+    return failed
+
+
+def set_timer_slack_ns(ns: int = 1) -> bool:
+    """Ask Linux for a 1 ns timer slack so sleep() wakes on time (no-op elsewhere)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_TIMERSLACK, ns, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+@dataclass(frozen=True)
+class TickStats:
+    """Timing of the loop over its last ``STATS_WINDOW_TICKS`` ticks."""
+
+    ticks: int
+    sim_time_s: float
+    wall_time_s: float
+    period_p50_ms: float
+    period_p99_ms: float
+    period_max_ms: float
+    late_ticks: int
+    work_p50_us: float
+    work_p99_us: float
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else 0.0
+
+
+class SimServer:
+    """The sim loop over any ``Bus``.
+
+    Args:
+        runner: the cell's tick engine.
+        bus: an open bus.
+        keys: the cell's key expressions.
+        realtime: pace ticks at the control period (else run free).
+        publish_truth: also publish the clips' ground truth every tick.
+    """
+
+    def __init__(
+        self,
+        runner: CellRunner,
+        bus: Bus,
+        keys: Keys,
+        *,
+        realtime: bool = True,
+        publish_truth: bool = True,
+        rt_priority: int = 0,
+    ) -> None:
+        self.runner = runner
+        self.bus = bus
+        self.keys = keys
+        self.realtime = realtime
+        self.publish_truth = publish_truth
+        self.rt_priority = rt_priority
+        self.arms = tuple(runner.controllers)
+        self._pub_state = {a: bus.publisher(keys.arm_state(a), express=True) for a in self.arms}
+        self._pub_truth = bus.publisher(keys.sim_truth(), express=True)
+        self._pub_status = bus.publisher(keys.sim_status(), drop=False)
+        self._cmd_in = {
+            a: bus.queue(keys.arm_command(a), maxlen=INBOX_DEPTH, keep_latest=False)
+            for a in self.arms
+        }
+        self._grip_in = {
+            a: bus.queue(keys.gripper_command(a), maxlen=INBOX_DEPTH, keep_latest=False)
+            for a in self.arms
+        }
+        self._lock = threading.Lock()
+        self._alive: set[str] = set()
+        self._lost: deque[tuple[str, int]] = deque()
+        self._first_cmd_wall: dict[str, float] = {}
+        self._status_seq = 0
+        self._periods = np.zeros(STATS_WINDOW_TICKS)
+        self._work = np.zeros(STATS_WINDOW_TICKS)
+        self._n = 0
+        self._late = 0
+        self._wall0 = 0.0
+        self.hold_latency_s: list[float] = []
+        self._watch = bus.watch_alive(keys.alive_role(COMMANDER_ROLE), self._on_commander)
+
+    # ------------------------------------------------------------ liveliness
+    def _on_commander(self, key: str, alive: bool) -> None:
+        """Bus thread: note a commander token appearing or vanishing."""
+        try:
+            _, name = self.keys.alive_parts(key)
+        except ClipFixError:
+            return
+        with self._lock:
+            if alive:
+                self._alive.add(name)
+            else:
+                self._alive.discard(name)
+                self._lost.append((name, time.monotonic_ns()))
+
+    def _check_commanders(self) -> None:
+        with self._lock:
+            lost = list(self._lost)
+            self._lost.clear()
+            alive = set(self._alive)
+        for name, t_ns in lost:
+            for arm in self._arms_of(name):
+                self._hold(arm, "commander_lost", f"commander {name!r} disappeared; holding")
+                self.hold_latency_s.append((time.monotonic_ns() - t_ns) * 1e-9)
+        now = time.monotonic()
+        for name, t0 in list(self._first_cmd_wall.items()):
+            if name in alive:
+                del self._first_cmd_wall[name]
+            elif now - t0 > COMMANDER_GRACE_S:
+                del self._first_cmd_wall[name]
+                for arm in self._arms_of(name):
+                    self._hold(
+                        arm, "commander_not_alive", f"commander {name!r} has no liveliness token"
+                    )
+
+    def _arms_of(self, commander: str) -> list[str]:
+        return [
+            a
+            for a, c in self.runner.controllers.items()
+            if c.commander == commander and not c.holding
+        ]
+
+    def _hold(self, arm: str, code: str, text: str) -> None:
+        self.runner.hold(arm)
+        self.runner.controllers[arm].commander = ""
+        self.status("warn", code, text, arm=arm)
+
+    # ---------------------------------------------------------------- inputs
+    def _take_commands(self) -> None:
+        for arm in self.arms:
+            for grip in self._grip_in[arm].drain():
+                assert isinstance(grip, GripperCommand)
+                self.runner.grasp(arm, grip.grasp)
+                self.status("info", "gripper", f"{'grasp' if grip.grasp else 'release'}", arm=arm)
+            for cmd in self._cmd_in[arm].drain():
+                assert isinstance(cmd, MPCommand)
+                if cmd.arm != arm:
+                    self.status(
+                        "error",
+                        "command_rejected",
+                        f"sent to {arm} for {cmd.arm!r}",
+                        arm=arm,
+                        field="arm",
+                    )
+                    continue
+                problems = self.runner.command(cmd)
+                if problems:
+                    for p in problems:
+                        self.status(
+                            "error",
+                            "command_rejected",
+                            f"mp_id={cmd.mp_id}: {p.reason}",
+                            arm=arm,
+                            field=p.field,
+                        )
+                    continue
+                with self._lock:
+                    known = cmd.commander in self._alive
+                if not known and cmd.commander not in self._first_cmd_wall:
+                    self._first_cmd_wall[cmd.commander] = time.monotonic()
+
+    # --------------------------------------------------------------- outputs
+    def status(self, level: str, code: str, text: str, *, arm: str = "", field: str = "") -> None:
+        self._status_seq += 1
+        log = logger.warning if level != "info" else logger.info
+        log("%s %s%s: %s", code, arm, f".{field}" if field else "", text)
+        self._pub_status.put(
+            SimStatus(
+                stamp_ns=int(round(self.runner.time_s * 1e9)),
+                seq=self._status_seq,
+                level=level,
+                code=code,
+                arm=arm,
+                field=field,
+                message=text,
+            )
+        )
+
+    def _publish(self, snaps: dict[str, ArmSnapshot]) -> None:
+        stamp = int(round(self.runner.time_s * 1e9))
+        seq = self.runner.tick_count
+        for arm, s in snaps.items():
+            self._pub_state[arm].put(
+                ArmState.from_arrays(
+                    stamp_ns=stamp,
+                    seq=seq,
+                    arm=arm,
+                    q_rad=s.q_rad,
+                    dq_rad_s=s.dq_rad_s,
+                    tau_J_Nm=s.tau_J_Nm,
+                    O_T_EE=s.O_T_EE.reshape(16, order="F"),
+                    O_dP_EE=s.O_dP_EE,
+                    O_F_ext_hat_K=s.O_F_ext_hat_K,
+                    O_F_ff_K=s.O_F_ff_K,
+                    control_command_success_rate=s.control_command_success_rate,
+                    mp_id=s.mp_id,
+                    grasping=s.grasping,
+                    wall_ns=time.monotonic_ns(),
+                )
+            )
+        if self.publish_truth:
+            cell = self.runner.cell
+            t = cell.clip_truth()
+            self._pub_truth.put(
+                ClipTruth.from_arrays(
+                    stamp_ns=stamp,
+                    seq=seq,
+                    clips=cell.clip_names,
+                    touching_opening=t.touching_opening,
+                    touching_base=t.touching_base,
+                    in_pocket=t.in_pocket,
+                    at_rear_wall=t.at_rear_wall,
+                    force_n=t.force_n,
+                )
+            )
+
+    # ------------------------------------------------------------------ loop
+    def run(self, shutdown: Shutdown | None = None, duration_s: float | None = None) -> TickStats:
+        """Tick until shutdown or ``duration_s`` of simulated time."""
+        period = self.runner.cell.scene.control_period_s
+        end_tick = (
+            None if duration_s is None else self.runner.tick_count + round(duration_s / period)
+        )
+        if self.realtime:
+            for what in make_realtime(self.rt_priority):
+                logger.warning("real-time setup: could not set %s; running without it", what)
+        self.status("info", "started", f"{'real-time' if self.realtime else 'free-running'} clock")
+        self._wall0 = time.perf_counter()
+        next_t = self._wall0
+        last_start = self._wall0
+        last_status = self._wall0
+        while not (shutdown is not None and shutdown.requested):
+            if end_tick is not None and self.runner.tick_count >= end_tick:
+                break
+            start = time.perf_counter()
+            self._check_commanders()
+            self._take_commands()
+            snaps = self.runner.tick()
+            self._publish(snaps)
+            done = time.perf_counter()
+            i = self._n % STATS_WINDOW_TICKS
+            self._periods[i] = start - last_start
+            self._work[i] = done - start
+            if self._n and start - last_start > LATE_TICK_S:
+                self._late += 1
+            self._n += 1
+            last_start = start
+            if done - last_status > STATUS_PERIOD_S:
+                # Cheap on purpose: percentiles over the window would cost a tick.
+                rtf = self.runner.time_s / max(done - self._wall0, 1e-9)
+                self.status("info", "stats", f"ticks={self._n} rtf={rtf:.2f} late={self._late}")
+                last_status = done
+            if self.realtime:
+                next_t += period
+                delay = next_t - time.perf_counter()
+                if delay > 0:
+                    time.sleep(delay)
+                elif -delay > REANCHOR_AFTER_S:
+                    next_t = time.perf_counter()
+        return self.stats()
+
+    def stats(self) -> TickStats:
+        n = min(self._n, STATS_WINDOW_TICKS)
+        per = self._periods[:n][1:] if self._n <= STATS_WINDOW_TICKS else self._periods
+        work = self._work[:n]
+
+        def pct(a: np.ndarray, q: float) -> float:
+            return float(np.percentile(a, q)) if a.size else 0.0
+
+        return TickStats(
+            ticks=self._n,
+            sim_time_s=self.runner.time_s,
+            wall_time_s=time.perf_counter() - self._wall0,
+            period_p50_ms=pct(per, 50) * 1e3,
+            period_p99_ms=pct(per, 99) * 1e3,
+            period_max_ms=float(per.max()) * 1e3 if per.size else 0.0,
+            late_ticks=self._late,
+            work_p50_us=pct(work, 50) * 1e6,
+            work_p99_us=pct(work, 99) * 1e6,
+        )
+
+    def close(self) -> None:
+        self._watch.undeclare()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="clipfix-sim", description=__doc__.split("\n\n")[0])
+    p.add_argument("--scene", help="scene TOML file (default: the built-in Table III board)")
+    p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default: 0)")
+    p.add_argument(
+        "--start-fixture",
+        default=None,
+        help="fixture in front of which the cable starts (default: the scene's)",
+    )
+    p.add_argument(
+        "--clock",
+        choices=("realtime", "free"),
+        default="realtime",
+        help="pace at 1 kHz (default) or run as fast as the CPU allows",
+    )
+    p.add_argument(
+        "--duration-s", type=float, default=None, help="stop after this much simulated time"
+    )
+    p.add_argument("--no-truth", action="store_true", help="do not publish the clips' ground truth")
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=RT_PRIORITY,
+        help=f"SCHED_FIFO priority of the 1 kHz loop, 0 for none (default {RT_PRIORITY}; "
+        "refused without privileges, then the loop runs at normal priority)",
+    )
+    p.add_argument("--log-level", default="INFO")
+    add_bus_arguments(p, default_listen=(DEFAULT_ENDPOINT,), default_connect=())
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s"
+    )
+    try:
+        scene = load_scene(args.scene)
+        if args.start_fixture is not None:
+            scene.fixture(args.start_fixture)  # raises on an unknown name
+            scene = replace(scene, cable=replace(scene.cable, start_fixture=args.start_fixture))
+        keys = Keys(args.cell)
+        config = BusConfig.from_args(args)
+    except ClipFixError as exc:
+        print(f"clipfix-sim: {exc}", file=sys.stderr)
+        return 2
+    logger.info("scene %s: %s", scene.name, scene)
+    logger.info("bus %s, cell %s, clock %s", config, args.cell, args.clock)
+    cell = Cell(scene, seed=args.seed)
+    runner = CellRunner(cell)
+    with Shutdown() as shutdown, ZenohBus(config) as bus:
+        server = SimServer(
+            runner,
+            bus,
+            keys,
+            realtime=args.clock == "realtime",
+            publish_truth=not args.no_truth,
+            rt_priority=args.rt_priority,
+        )
+        bus.declare_alive(keys.alive(SIM_ROLE, "sim"))
+        try:
+            st = server.run(shutdown, args.duration_s)
+        finally:
+            server.close()
+        logger.info(
+            "stopped after %d ticks, %.3f s simulated, rtf %.2f, %d late ticks",
+            st.ticks,
+            st.sim_time_s,
+            st.real_time_factor,
+            st.late_ticks,
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
