@@ -288,14 +288,14 @@ class Message:
             if is_array:
                 if value.dtype.kind == "f":
                     total += float(value.sum())
-            elif type(value) is float:
+            elif isinstance(value, float):  # np.float64 is a float too
                 total += value
             object.__setattr__(msg, name, value)
         if not math.isfinite(total):
             for name, is_array in cls._FIELDS:  # slow path: name the field
                 value = fields[name]
                 if (is_array and value.dtype.kind == "f" and not np.isfinite(value).all()) or (
-                    type(value) is float and not math.isfinite(value)
+                    isinstance(value, float) and not math.isfinite(value)
                 ):
                     raise MessageError(cls.KIND, name, "non-finite value")
         return msg

@@ -28,7 +28,7 @@ from common.bus import BusConfig, ZenohBus, add_bus_arguments
 from common.errors import ClipFixError
 from common.keys import Keys
 from common.messages import ArmState, ClipTruth, SimStatus
-from services.core.primitives import FixtureFrame, SkillParams, object_coords, set_points
+from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
 from services.processes import Child, free_port, python_module, spawn
 from sim.scene import load_scene
 

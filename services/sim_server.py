@@ -133,12 +133,16 @@ class SimServer:
         self._pub_state = {a: bus.publisher(keys.arm_state(a), express=True) for a in self.arms}
         self._pub_truth = bus.publisher(keys.sim_truth(), express=True)
         self._pub_status = bus.publisher(keys.sim_status(), drop=False)
+        # Typed inboxes: a payload of another kind is counted as a bad sample
+        # and skipped by the bus, like any payload that fails to decode.
         self._cmd_in = {
-            a: bus.queue(keys.arm_command(a), maxlen=INBOX_DEPTH, keep_latest=False)
+            a: bus.queue(keys.arm_command(a), maxlen=INBOX_DEPTH, keep_latest=False, expect=MPCommand)
             for a in self.arms
         }
         self._grip_in = {
-            a: bus.queue(keys.gripper_command(a), maxlen=INBOX_DEPTH, keep_latest=False)
+            a: bus.queue(
+                keys.gripper_command(a), maxlen=INBOX_DEPTH, keep_latest=False, expect=GripperCommand
+            )
             for a in self.arms
         }
         self._lock = threading.Lock()
@@ -175,8 +179,14 @@ class SimServer:
             alive = set(self._alive)
         for name, t_ns in lost:
             for arm in self._arms_of(name):
-                self._hold(arm, "commander_lost", f"commander {name!r} disappeared; holding")
-                self.hold_latency_s.append((time.monotonic_ns() - t_ns) * 1e-9)
+                self.runner.hold(arm)
+                latency = (time.monotonic_ns() - t_ns) * 1e-9
+                self.hold_latency_s.append(latency)
+                self._hold(
+                    arm,
+                    "commander_lost",
+                    f"commander {name!r} disappeared; holding {latency * 1e3:.2f} ms after its token went",
+                )
         now = time.monotonic()
         for name, t0 in list(self._first_cmd_wall.items()):
             if name in alive:
@@ -204,11 +214,9 @@ class SimServer:
     def _take_commands(self) -> None:
         for arm in self.arms:
             for grip in self._grip_in[arm].drain():
-                assert isinstance(grip, GripperCommand)
                 self.runner.grasp(arm, grip.grasp)
                 self.status("info", "gripper", f"{'grasp' if grip.grasp else 'release'}", arm=arm)
             for cmd in self._cmd_in[arm].drain():
-                assert isinstance(cmd, MPCommand)
                 if cmd.arm != arm:
                     self.status(
                         "error",

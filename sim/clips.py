@@ -34,7 +34,8 @@ ENV_CONAFFINITY = 0
 FINGER_THICKNESS_M = 0.0012
 FLARE_LENGTH_Y_M = 0.004  # how far the flare reaches in front of the throat
 FLARE_RISE_Z_M = 0.003  # how far the flare opens out over its length
-FINGER_RANGE_RAD = 0.6  # hinge travel: a finger cannot fold back into the clip
+FINGER_RANGE_RAD = 0.6  # how far a finger can open [rad]
+FINGER_CLOSE_RAD = 0.02  # how far past its rest pose it can close [rad]
 REAR_WALL_THICKNESS_M = 0.004
 LIP_DEPTH_M = 0.002
 CLIP_FRICTION = 0.3
@@ -79,6 +80,9 @@ class ClipSpec:
         _positive("finger_length_m", self.finger_length_m)
         _positive("half_width_m", self.half_width_m)
         _positive("hinge_stiffness_nm_rad", self.hinge_stiffness_nm_rad)
+        _positive("pocket_half_height_m", self.pocket_half_height_m)
+        _positive("opening_height_m", self.opening_height_m)
+        _positive("rear_gap_m", self.rear_gap_m)
         if self.kind not in ("C", "U"):
             raise ConfigError("kind", self.kind, "must be one of 'C', 'U'")
         if self.pocket_half_height_m <= self.throat_gap_m / 2:
@@ -111,7 +115,7 @@ class ClipSpec:
 # MP's 6 N push and the insertion MP's 20 N (the paper's f_push < max f_c < F_push).
 CLIP_CATALOGUE: dict[str, ClipSpec] = {
     "C1": ClipSpec("C1", "C", 0.004, 0.0055, 0.012, 0.006, 0.4),
-    "C2": ClipSpec("C2", "C", 0.005, 0.0060, 0.014, 0.007, 0.6),
+    "C2": ClipSpec("C2", "C", 0.0046, 0.0060, 0.014, 0.007, 1.2),
     "C3": ClipSpec("C3", "C", 0.004, 0.0055, 0.010, 0.005, 0.35),
     "U1": ClipSpec("U1", "U", 0.004, 0.0055, 0.012, 0.006, 1.0),
 }
@@ -140,13 +144,17 @@ def _finger_xml(fixture: str, spec: ClipSpec, side: Literal["upper", "lower"]) -
     t = FINGER_THICKNESS_M
     k = spec.hinge_stiffness_nm_rad
     name = f"{fixture}_{side}"
+    # About +x, a negative angle lifts the upper finger's tip (opens it) and a
+    # positive one lowers the lower finger's tip. A finger opens by up to
+    # FINGER_RANGE_RAD and cannot fold inwards past its rest pose: its base
+    # holds it there, as a real snap-fit's root does.
+    lo, hi = (-FINGER_RANGE_RAD, FINGER_CLOSE_RAD) if side == "upper" else (-FINGER_CLOSE_RAD, FINGER_RANGE_RAD)
     # The plate surface that touches the cable is the inner one: offset the
     # box centre outwards by half its thickness.
     return f"""
       <body name="{name}" pos="0 {hinge_y:.6g} {hinge_z:.6g}">
         <joint name="{name}_hinge" type="hinge" axis="1 0 0" stiffness="{k:.6g}"
-               damping="{0.01 * k:.6g}" armature="1e-6"
-               range="{-FINGER_RANGE_RAD if side == "upper" else -FINGER_RANGE_RAD:.3g} {FINGER_RANGE_RAD:.3g}"/>
+               damping="{0.01 * k:.6g}" armature="1e-6" range="{lo:.3g} {hi:.3g}"/>
         <geom name="{name}_plate" type="box" size="{spec.half_width_m:.6g} {plate_len / 2:.6g} {t / 2:.6g}"
               pos="0 {dy / 2:.6g} {dz / 2 + sign * t / 2:.6g}" euler="{plate_ang:.6g} 0 0" mass="0.002"/>
         <geom name="{name}_flare" type="box" size="{spec.half_width_m:.6g} {flare_len / 2:.6g} {t / 2:.6g}"
@@ -159,6 +167,9 @@ def clip_body_xml(
     fixture: str, spec: ClipSpec, pos: tuple[float, float, float], yaw_rad: float
 ) -> str:
     """MJCF ``<body>`` of one clip placed with its throat centre at ``pos`` (world).
+
+    The host model must use ``<compiler angle="radian"/>`` (angles here are in
+    radians) and include :func:`env_default_xml` in its ``<default>``.
 
     Geoms are named ``<fixture>_base``, ``_lip`` (C only), ``_rear``,
     ``_upper_plate``, ``_upper_flare`` (and ``_lower_*`` for U); the clip body

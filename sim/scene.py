@@ -114,7 +114,7 @@ class CableSetup:
             )
         if not 0.08 <= self.length_m <= 1.0:
             raise ConfigError("cable.length_m", self.length_m, "must be within [0.08, 1.0] m")
-        if not 4 <= self.segments <= 80:
+        if type(self.segments) is not int or not 4 <= self.segments <= 80:
             raise ConfigError("cable.segments", self.segments, "must be an integer within [4, 80]")
         if not 0.0 <= self.approach_m <= 0.2:
             raise ConfigError("cable.approach_m", self.approach_m, "must be within [0, 0.2] m")
@@ -280,5 +280,7 @@ def scene_from_dict(raw: dict[str, Any], *, name: str = "custom") -> Scene:
         kw["sensor"] = _build(SensorModel, raw["sensor"], "sensor")
     for k in ("timestep_s", "control_period_s"):
         if k in raw:
+            if type(raw[k]) not in (int, float):
+                raise ConfigError(k, raw[k], "must be a number of seconds")
             kw[k] = float(raw[k])
     return replace(base, **kw)

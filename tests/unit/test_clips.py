@@ -128,13 +128,6 @@ def plate_z_extent(model: mujoco.MjModel, data: mujoco.MjData, geom: str) -> tup
     return float(z.min()), float(z.max())
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="sim/clips.py:149 writes the hinge range as '-R if upper else -R' .. R: both "
-    "branches are equal, so every finger may fold 0.6 rad inwards, through the lip or "
-    "the other finger (env geoms do not collide with one another), against the "
-    "FINGER_RANGE_RAD comment at sim/clips.py:37",
-)
 @pytest.mark.parametrize("clip", CLIP_NAMES)
 def test_no_finger_can_fold_past_the_far_side_of_the_throat(clip: str) -> None:
     spec = CLIP_CATALOGUE[clip]
@@ -155,22 +148,7 @@ def test_no_finger_can_fold_past_the_far_side_of_the_throat(clip: str) -> None:
 
 # --------------------------------------------------------------------------- clips vs cables
 
-CLIP_CABLE_PAIRS = [
-    pytest.param(
-        clip,
-        cable,
-        marks=pytest.mark.xfail(
-            strict=True,
-            reason="C2's throat gap (5.0 mm, sim/clips.py:114) equals the S cable's diameter "
-            "(2 x 2.5 mm, sim/scene.py:36): no interference, so S passes C2 without a snap; "
-            "ClipSpec documents the throat as narrower than the cable",
-        )
-        if (clip, cable) == ("C2", "S")
-        else (),
-    )
-    for clip in CLIP_NAMES
-    for cable in sorted(CABLE_VARIANTS)
-]
+CLIP_CABLE_PAIRS = [(clip, cable) for clip in CLIP_NAMES for cable in sorted(CABLE_VARIANTS)]
 
 
 @pytest.mark.parametrize(("clip", "cable"), CLIP_CABLE_PAIRS)
@@ -228,11 +206,6 @@ def test_clip_spec_rejects_a_bad_value_naming_the_field_and_the_valid_range(
     assert valid in str(info.value)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="sim/clips.py:84-95 compare pocket_half_height_m and opening_height_m with <=, "
-    "which a NaN passes, and rear_gap_m is never checked",
-)
 @pytest.mark.parametrize(
     "change",
     [

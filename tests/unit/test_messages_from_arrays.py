@@ -101,12 +101,6 @@ def test_a_nan_float_scalar_raises_naming_that_field(name: str) -> None:
     assert info.value.field == name
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="common/messages.py:291 sums scalars only when type(value) is float, so a "
-    "np.float64 NaN (a float subclass, e.g. from np.mean) is never checked and "
-    "encode sends it; the docstring promises a NaN can never go out",
-)
 def test_a_nan_numpy_float_scalar_raises_naming_that_field() -> None:
     fields = {
         **arm_state_fields(np.random.default_rng(SEED)),

@@ -184,24 +184,12 @@ def test_a_bad_scene_file_raises_a_config_error_naming_the_key_and_the_valid_ran
     assert valid in message
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="sim/scene.py:117 checks 4 <= segments <= 80 but not that it is an integer, "
-    "though its message says 'must be an integer'; 12.5 passes and "
-    "sim/physics.py:148-149 then fails on range(13.5)",
-)
 def test_a_fractional_segment_count_is_a_config_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as info:
         load_scene(write_scene(tmp_path, "[cable]\nsegments = 12.5\n"))
     assert info.value.name == "cable.segments"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ValueError,
-    reason="sim/scene.py:283 float(raw[k]) lets a plain ValueError out for a string "
-    "timestep_s/control_period_s; the servers catch only ClipFixError",
-)
 def test_a_timestep_that_is_not_a_number_is_a_config_error(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as info:
         load_scene(write_scene(tmp_path, 'timestep_s = "fast"\n'))

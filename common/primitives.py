@@ -92,8 +92,8 @@ def set_points(
 
     Args:
         mp: "approach" (stiff hold in front of the clip), "stretch", "contact",
-            "pause", "insertion", "fixed" (forces removed, hold where the hands
-            are) or "retreat" (back out in front of the clip).
+            "pause", "insertion", "fixed" (forces removed: y free, x and z held
+            where the hands are) or "retreat" (back out in front of the clip).
         frame: the fixture's object frame.
         p: the iteration's parameters.
         commander: the sending process's id.
@@ -130,7 +130,9 @@ def set_points(
             if hold_y_m is None:
                 raise ValueError("the 'fixed' primitive needs hold_y_m (the hands' current y)")
             y = hold_y_m[arm]
-            kw = dict(stiffness_n_m=(K_X_N_M, K_HOLD_N_M, K_Z_N_M))
+            # No stiffness along y: the hands give way to the cable instead of
+            # holding its bow against the rear wall.
+            kw = dict(stiffness_n_m=(K_X_N_M, 0.0, K_Z_N_M))
         else:
             raise ValueError(f"unknown primitive {mp!r}")
         out.append(
