@@ -161,8 +161,7 @@ def add_bus_arguments(
         metavar="ENDPOINT",
         action=_AppendReplacingDefault,
         default=tuple(default_listen),
-        help="endpoint to listen on, repeatable "
-        f"(default: {' '.join(default_listen) or LOOPBACK_ANY_PORT})",
+        help=f"endpoint to listen on, repeatable (default: {' '.join(default_listen) or LOOPBACK_ANY_PORT})",
     )
     group.add_argument("--mode", dest="bus_mode", choices=_MODES, default="peer")
     group.add_argument(
@@ -242,9 +241,7 @@ class Bus(Protocol):
     @overload
     def subscribe(self, key: str, callback: Callable[[Message], None]) -> Declared: ...
     @overload
-    def subscribe(
-        self, key: str, callback: Callable[[M], None], *, expect: type[M]
-    ) -> Declared: ...
+    def subscribe(self, key: str, callback: Callable[[M], None], *, expect: type[M]) -> Declared: ...
     def subscribe(
         self, key: str, callback: Callable[[Any], None], *, expect: type[Message] | None = None
     ) -> Declared:
@@ -302,9 +299,7 @@ class Bus(Protocol):
         ...
 
     @overload
-    def query(
-        self, key: str, payload: bytes | None = None, timeout_s: float = 1.0
-    ) -> list[Message]: ...
+    def query(self, key: str, payload: bytes | None = None, timeout_s: float = 1.0) -> list[Message]: ...
     @overload
     def query(
         self, key: str, payload: bytes | None = None, timeout_s: float = 1.0, *, expect: type[M]
@@ -501,9 +496,7 @@ class _BusBase:
     @overload
     def subscribe(self, key: str, callback: Callable[[Message], None]) -> Declared: ...
     @overload
-    def subscribe(
-        self, key: str, callback: Callable[[M], None], *, expect: type[M]
-    ) -> Declared: ...
+    def subscribe(self, key: str, callback: Callable[[M], None], *, expect: type[M]) -> Declared: ...
     def subscribe(
         self, key: str, callback: Callable[[Any], None], *, expect: type[Message] | None = None
     ) -> Declared:
@@ -587,9 +580,7 @@ class _BusBase:
         return _Handle(self, self._raw_serve(key, answer))
 
     @overload
-    def query(
-        self, key: str, payload: bytes | None = None, timeout_s: float = 1.0
-    ) -> list[Message]: ...
+    def query(self, key: str, payload: bytes | None = None, timeout_s: float = 1.0) -> list[Message]: ...
     @overload
     def query(
         self, key: str, payload: bytes | None = None, timeout_s: float = 1.0, *, expect: type[M]
@@ -739,9 +730,7 @@ class ZenohBus(_BusBase):
         publisher = self._session.declare_publisher(
             key,
             express=express,
-            congestion_control=zenoh.CongestionControl.DROP
-            if drop
-            else zenoh.CongestionControl.BLOCK,
+            congestion_control=zenoh.CongestionControl.DROP if drop else zenoh.CongestionControl.BLOCK,
             reliability=zenoh.Reliability.BEST_EFFORT if drop else zenoh.Reliability.RELIABLE,
         )
         return _ZenohPublisher(publisher)
@@ -758,9 +747,7 @@ class ZenohBus(_BusBase):
 
     def _raw_queue(self, key: str, maxlen: int, keep_latest: bool) -> _RawInbox:
         channel: Any = (
-            zenoh.handlers.RingChannel(maxlen)
-            if keep_latest
-            else zenoh.handlers.FifoChannel(maxlen)
+            zenoh.handlers.RingChannel(maxlen) if keep_latest else zenoh.handlers.FifoChannel(maxlen)
         )
         return _ZenohInbox(self._session.declare_subscriber(key, channel))
 
@@ -937,9 +924,7 @@ class InMemoryBus(_BusBase):
         on_error: as for :class:`ZenohBus`.
     """
 
-    def __init__(
-        self, network: InMemoryNetwork | None = None, *, on_error: OnError | None = None
-    ) -> None:
+    def __init__(self, network: InMemoryNetwork | None = None, *, on_error: OnError | None = None) -> None:
         super().__init__(on_error)
         self.network = network or InMemoryNetwork()
 

@@ -73,9 +73,7 @@ def bool_array(*shape: int) -> Any:
     return dataclasses.field(metadata={_SPEC: _ArraySpec(_check_shape(shape), bool)})
 
 
-def scalar(
-    *, choices: Collection[Any] | None = None, bounds: tuple[float, float] | None = None
-) -> Any:
+def scalar(*, choices: Collection[Any] | None = None, bounds: tuple[float, float] | None = None) -> Any:
     """Declare a scalar field with a value check: ``choices`` (allowed values) or
     inclusive ``bounds=(lo, hi)``. Only what the schema itself defines belongs
     here; operating limits are the receiver's job."""

@@ -128,9 +128,7 @@ def bench_server(
 def cmd_sim(args: argparse.Namespace) -> dict[str, Any]:
     physics = bench_physics(args.scene, args.ticks)
     free = bench_server(args.scene, realtime=False, seconds=args.ticks / 1000.0, rt_priority=0)
-    paced = bench_server(
-        args.scene, realtime=True, seconds=args.paced_s, rt_priority=args.rt_priority
-    )
+    paced = bench_server(args.scene, realtime=True, seconds=args.paced_s, rt_priority=args.rt_priority)
     return {
         "benchmark": "sim",
         "scene": args.scene or "table3 (built-in)",

@@ -131,9 +131,7 @@ def wait_sim_time(obs: Observer, seconds: float, timeout_s: float = 60.0) -> Non
         time.sleep(0.002)
 
 
-def run_demo(
-    bus: ZenohBus, keys: Keys, frame: FixtureFrame, p: SkillParams, out: list[str]
-) -> Observer:
+def run_demo(bus: ZenohBus, keys: Keys, frame: FixtureFrame, p: SkillParams, out: list[str]) -> Observer:
     obs = Observer(frame)
     bus.subscribe(keys.arm_state_all(), obs.on_state)
     bus.subscribe(keys.sim_truth(), obs.on_truth)
@@ -187,13 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="clipfix-demo", description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", help="scene TOML file (default: the built-in Table III board)")
     p.add_argument("--fixture", default="P4", help="fixture to push into (default: P4)")
-    p.add_argument(
-        "--height-mm", type=float, default=0.0, help="hand height x_h^z above the design height"
-    )
+    p.add_argument("--height-mm", type=float, default=0.0, help="hand height x_h^z above the design height")
     p.add_argument("--F-push", dest="F_push", type=float, default=20.0, help="insertion push [N]")
-    p.add_argument(
-        "--T-push", dest="T_push", type=float, default=3.0, help="insertion rise time [s]"
-    )
+    p.add_argument("--T-push", dest="T_push", type=float, default=3.0, help="insertion rise time [s]")
     p.add_argument("--profile", choices=("linear", "log", "exp"), default="linear")
     p.add_argument("--clock", choices=("realtime", "free"), default="realtime")
     p.add_argument("--cell", default="demo")
@@ -263,9 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     if "cable enters the pocket" in names:
         outcome = "inserted"
         if "cable presses the rear wall" in names:
-            outcome += (
-                ", then pushed on into the rear wall (overforce: no estimator removed the force)"
-            )
+            outcome += ", then pushed on into the rear wall (overforce: no estimator removed the force)"
     elif "cable touches the base" in names:
         outcome = "entry blockage: the base stopped the cable below the opening"
     elif "cable touches the opening" in names:

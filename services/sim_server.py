@@ -194,16 +194,10 @@ class SimServer:
             elif now - t0 > COMMANDER_GRACE_S:
                 del self._first_cmd_wall[name]
                 for arm in self._arms_of(name):
-                    self._hold(
-                        arm, "commander_not_alive", f"commander {name!r} has no liveliness token"
-                    )
+                    self._hold(arm, "commander_not_alive", f"commander {name!r} has no liveliness token")
 
     def _arms_of(self, commander: str) -> list[str]:
-        return [
-            a
-            for a, c in self.runner.controllers.items()
-            if c.commander == commander and not c.holding
-        ]
+        return [a for a, c in self.runner.controllers.items() if c.commander == commander and not c.holding]
 
     def _hold(self, arm: str, code: str, text: str) -> None:
         self.runner.hold(arm)
@@ -301,9 +295,7 @@ class SimServer:
     def run(self, shutdown: Shutdown | None = None, duration_s: float | None = None) -> TickStats:
         """Tick until shutdown or ``duration_s`` of simulated time."""
         period = self.runner.cell.scene.control_period_s
-        end_tick = (
-            None if duration_s is None else self.runner.tick_count + round(duration_s / period)
-        )
+        end_tick = None if duration_s is None else self.runner.tick_count + round(duration_s / period)
         if self.realtime:
             for what in make_realtime(self.rt_priority):
                 logger.warning("real-time setup: could not set %s; running without it", what)
@@ -382,9 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="realtime",
         help="pace at 1 kHz (default) or run as fast as the CPU allows",
     )
-    p.add_argument(
-        "--duration-s", type=float, default=None, help="stop after this much simulated time"
-    )
+    p.add_argument("--duration-s", type=float, default=None, help="stop after this much simulated time")
     p.add_argument("--no-truth", action="store_true", help="do not publish the clips' ground truth")
     p.add_argument(
         "--rt-priority",
@@ -400,9 +390,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(
-        level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s"
-    )
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
         scene = load_scene(args.scene)
         if args.start_fixture is not None:

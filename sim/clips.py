@@ -148,7 +148,9 @@ def _finger_xml(fixture: str, spec: ClipSpec, side: Literal["upper", "lower"]) -
     # positive one lowers the lower finger's tip. A finger opens by up to
     # FINGER_RANGE_RAD and cannot fold inwards past its rest pose: its base
     # holds it there, as a real snap-fit's root does.
-    lo, hi = (-FINGER_RANGE_RAD, FINGER_CLOSE_RAD) if side == "upper" else (-FINGER_CLOSE_RAD, FINGER_RANGE_RAD)
+    lo, hi = (
+        (-FINGER_RANGE_RAD, FINGER_CLOSE_RAD) if side == "upper" else (-FINGER_CLOSE_RAD, FINGER_RANGE_RAD)
+    )
     # The plate surface that touches the cable is the inner one: offset the
     # box centre outwards by half its thickness.
     return f"""
@@ -163,9 +165,7 @@ def _finger_xml(fixture: str, spec: ClipSpec, side: Literal["upper", "lower"]) -
       </body>"""
 
 
-def clip_body_xml(
-    fixture: str, spec: ClipSpec, pos: tuple[float, float, float], yaw_rad: float
-) -> str:
+def clip_body_xml(fixture: str, spec: ClipSpec, pos: tuple[float, float, float], yaw_rad: float) -> str:
     """MJCF ``<body>`` of one clip placed with its throat centre at ``pos`` (world).
 
     The host model must use ``<compiler angle="radian"/>`` (angles here are in

@@ -51,9 +51,7 @@ class ImpedanceSetpoint:
     ) -> ImpedanceSetpoint:
         k = np.asarray(stiffness_n_m, dtype=float)
         kr = np.asarray(rot_stiffness_nm_rad, dtype=float)
-        d = np.where(
-            k > 0.0, 2.0 * damping_ratio * np.sqrt(k * REFERENCE_MASS_KG), FORCE_AXIS_DAMPING_NS_M
-        )
+        d = np.where(k > 0.0, 2.0 * damping_ratio * np.sqrt(k * REFERENCE_MASS_KG), FORCE_AXIS_DAMPING_NS_M)
         dr = np.where(
             kr > 0.0,
             2.0 * damping_ratio * np.sqrt(kr * REFERENCE_INERTIA_KGM2),
@@ -86,9 +84,7 @@ def orientation_error(rot: np.ndarray, rot_d: np.ndarray) -> np.ndarray:
     return 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
 
 
-def task_wrench(
-    sp: ImpedanceSetpoint, pos_m: np.ndarray, rot: np.ndarray, twist: np.ndarray
-) -> np.ndarray:
+def task_wrench(sp: ImpedanceSetpoint, pos_m: np.ndarray, rot: np.ndarray, twist: np.ndarray) -> np.ndarray:
     """Impedance wrench at the end effector, world frame, (6,) [N, Nm].
 
     Stiffness and damping are diagonal in the object frame.

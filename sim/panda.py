@@ -374,9 +374,7 @@ class PandaArm:
 
     def __post_init__(self) -> None:
         if not isinstance(self.prefix, str) or _PREFIX_RE.fullmatch(self.prefix) is None:
-            raise ValueError(
-                f"prefix={self.prefix!r} is invalid: must be letters, digits, '_' or '-'"
-            )
+            raise ValueError(f"prefix={self.prefix!r} is invalid: must be letters, digits, '_' or '-'")
         pos = np.asarray(self.base_pos, dtype=float)
         if pos.shape != (3,) or not np.all(np.isfinite(pos)):
             raise ValueError(f"base_pos={self.base_pos!r} is invalid: must be 3 finite numbers [m]")
@@ -435,11 +433,8 @@ class PandaArm:
         p = self.prefix
         coll = _collision_attrs()
         lines = [
-            f'<body name="{p}link0" pos="{_vec(self.base_pos)}" '
-            f'quat="{_quat_z(self.base_yaw_rad)}">',
-            _inertial_xml(
-                BASE_INERTIAL.com_m, BASE_INERTIAL.mass_kg, BASE_INERTIAL.inertia_matrix()
-            ),
+            f'<body name="{p}link0" pos="{_vec(self.base_pos)}" quat="{_quat_z(self.base_yaw_rad)}">',
+            _inertial_xml(BASE_INERTIAL.com_m, BASE_INERTIAL.mass_kg, BASE_INERTIAL.inertia_matrix()),
             *self._capsules_xml(0),
         ]
         for i in range(N_JOINTS):
@@ -498,9 +493,7 @@ class PandaArm:
             "\n".join(
                 f'<motor name="{act}" joint="{joint}" gear="1" ctrllimited="true" '
                 f'ctrlrange="{_f(-tau)} {_f(tau)}"/>'
-                for act, joint, tau in zip(
-                    self.actuator_names, self.joint_names, TAU_MAX_NM, strict=True
-                )
+                for act, joint, tau in zip(self.actuator_names, self.joint_names, TAU_MAX_NM, strict=True)
             )
             + "\n"
         )

@@ -243,11 +243,7 @@ class Cell:
                 # The C clip's rigid lip is the front of the base: a cable
                 # stopped there is blocked, not at the opening.
                 self.geom_part[g] = (
-                    PART_REAR
-                    if part == "rear"
-                    else PART_BASE
-                    if part in ("base", "lip")
-                    else PART_OPENING
+                    PART_REAR if part == "rear" else PART_BASE if part in ("base", "lip") else PART_OPENING
                 )
         self.clip_body = np.array([m.body(n).id for n in self.clip_names])
         frames = [self.frames[n] for n in self.clip_names]
@@ -334,9 +330,7 @@ class Cell:
                 err = self.solve_ik(arm_name, pos, r_goal)
                 q = self.data.qpos[arm.qpos].copy()
                 # Prefer postures near the ready pose and far from the limits.
-                cost = float(
-                    np.sum((q - seed) ** 2) + np.sum(1.0 / (self._limit_margin(arm, q) + 1e-3))
-                )
+                cost = float(np.sum((q - seed) ** 2) + np.sum(1.0 / (self._limit_margin(arm, q) + 1e-3)))
                 cost += 1e6 if err > 1e-4 else 0.0
                 if best is None or cost < best[0]:
                     best = (cost, q)
@@ -523,9 +517,7 @@ class Cell:
             # Cable-clip contacts: one side a clip geom, the other the cable flex.
             clip0 = np.where(geoms[:, 0] >= 0, self.geom_clip[geoms[:, 0]], -1)
             clip1 = np.where(geoms[:, 1] >= 0, self.geom_clip[geoms[:, 1]], -1)
-            hits = np.nonzero(
-                ((clip0 >= 0) & (flex[:, 1] >= 0)) | ((clip1 >= 0) & (flex[:, 0] >= 0))
-            )[0]
+            hits = np.nonzero(((clip0 >= 0) & (flex[:, 1] >= 0)) | ((clip1 >= 0) & (flex[:, 0] >= 0)))[0]
             f6 = np.zeros(6)
             for k in hits:
                 side = 0 if clip0[k] >= 0 else 1

@@ -77,16 +77,11 @@ def check_command(cmd: MPCommand, base_pos_m: np.ndarray) -> list[Rejection]:
         out.append(Rejection("velocity_m_s", f"speed {speed:.3g} m/s above {MAX_SPEED_M_S} m/s"))
     peak = np.array(cmd.force_n, dtype=float)
     peak[cmd.profile_axis] += cmd.profile_f_max_n
-    if (
-        float(np.linalg.norm(peak)) > MAX_FORCE_N
-        or float(np.linalg.norm(cmd.force_n)) > MAX_FORCE_N
-    ):
+    if float(np.linalg.norm(peak)) > MAX_FORCE_N or float(np.linalg.norm(cmd.force_n)) > MAX_FORCE_N:
         out.append(Rejection("force_n", f"peak feed-forward force above {MAX_FORCE_N} N"))
     if cmd.profile not in PROFILES:
         out.append(Rejection("profile", f"{cmd.profile!r} is not one of {PROFILES}"))
-    elif (
-        cmd.profile != "constant" and not MIN_RISE_TIME_S <= cmd.profile_t_rise_s <= MAX_RISE_TIME_S
-    ):
+    elif cmd.profile != "constant" and not MIN_RISE_TIME_S <= cmd.profile_t_rise_s <= MAX_RISE_TIME_S:
         out.append(
             Rejection(
                 "profile_t_rise_s",
@@ -101,9 +96,7 @@ def check_command(cmd: MPCommand, base_pos_m: np.ndarray) -> list[Rejection]:
         target = cmd.frame_pos_m + quat_to_mat(cmd.frame_quat_wxyz) @ cmd.target_pos_m
         reach = float(np.linalg.norm(target - base_pos_m))
         if reach > PANDA_REACH_M:
-            out.append(
-                Rejection("target_pos_m", f"{reach:.3f} m from the base, beyond {PANDA_REACH_M} m")
-            )
+            out.append(Rejection("target_pos_m", f"{reach:.3f} m from the base, beyond {PANDA_REACH_M} m"))
     return out
 
 

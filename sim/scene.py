@@ -60,9 +60,7 @@ class Fixture:
     def __post_init__(self) -> None:
         clip_spec(self.clip)  # raises on an unknown clip
         if not abs(self.dz_m) <= 0.03:
-            raise ConfigError(
-                f"fixtures.{self.name}.dz_m", self.dz_m, "must be within [-0.03, 0.03] m"
-            )
+            raise ConfigError(f"fixtures.{self.name}.dz_m", self.dz_m, "must be within [-0.03, 0.03] m")
 
     @property
     def spec(self) -> ClipSpec:
@@ -109,9 +107,7 @@ class CableSetup:
 
     def __post_init__(self) -> None:
         if self.variant not in CABLE_VARIANTS:
-            raise ConfigError(
-                "cable.variant", self.variant, f"must be one of {sorted(CABLE_VARIANTS)}"
-            )
+            raise ConfigError("cable.variant", self.variant, f"must be one of {sorted(CABLE_VARIANTS)}")
         if not 0.08 <= self.length_m <= 1.0:
             raise ConfigError("cable.length_m", self.length_m, "must be within [0.08, 1.0] m")
         if type(self.segments) is not int or not 4 <= self.segments <= 80:
@@ -172,13 +168,9 @@ class Scene:
         if not self.fixtures:
             raise ConfigError("fixtures", names, "must be at least one fixture")
         if self.cable.start_fixture not in names:
-            raise ConfigError(
-                "cable.start_fixture", self.cable.start_fixture, f"must be one of {names}"
-            )
+            raise ConfigError("cable.start_fixture", self.cable.start_fixture, f"must be one of {names}")
         if [a.name for a in self.arms] != ["left", "right"]:
-            raise ConfigError(
-                "arms", [a.name for a in self.arms], "must be exactly ['left', 'right']"
-            )
+            raise ConfigError("arms", [a.name for a in self.arms], "must be exactly ['left', 'right']")
         if not 0.0002 <= self.timestep_s <= 0.002:
             raise ConfigError("timestep_s", self.timestep_s, "must be within [0.0002, 0.002] s")
         ratio = self.control_period_s / self.timestep_s
@@ -195,9 +187,7 @@ class Scene:
                 return f
         raise ConfigError("fixture", name, f"must be one of {[f.name for f in self.fixtures]}")
 
-    def design_frame(
-        self, name: str
-    ) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    def design_frame(self, name: str) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
         """Fixture ``name``'s object frame as designed: throat centre on a flat board
         (δz = 0, what vision and the commanders know) and orientation (w, x, y, z)."""
         f = self.fixture(name)
@@ -215,9 +205,7 @@ def _build(cls: type, table: dict[str, Any], where: str) -> Any:
     known = {f.name for f in fields(cls)}
     unknown = sorted(set(table) - known)
     if unknown:
-        raise ConfigError(
-            f"{where}.{unknown[0]}", table[unknown[0]], f"must be a key among {sorted(known)}"
-        )
+        raise ConfigError(f"{where}.{unknown[0]}", table[unknown[0]], f"must be a key among {sorted(known)}")
     kwargs = {}
     for k, v in table.items():
         kwargs[k] = tuple(v) if isinstance(v, list) else v
@@ -260,20 +248,14 @@ def scene_from_dict(raw: dict[str, Any], *, name: str = "custom") -> Scene:
     }
     unknown = sorted(set(raw) - known)
     if unknown:
-        raise ConfigError(
-            unknown[0], raw[unknown[0]], f"must be a top-level key among {sorted(known)}"
-        )
+        raise ConfigError(unknown[0], raw[unknown[0]], f"must be a top-level key among {sorted(known)}")
     kw: dict[str, Any] = {"name": raw.get("name", name)}
     if "arms" in raw:
-        kw["arms"] = tuple(
-            _build(ArmMount, {"name": n, **t}, f"arms.{n}") for n, t in raw["arms"].items()
-        )
+        kw["arms"] = tuple(_build(ArmMount, {"name": n, **t}, f"arms.{n}") for n, t in raw["arms"].items())
     if "board" in raw:
         kw["board"] = _build(Board, raw["board"], "board")
     if "fixtures" in raw:
-        kw["fixtures"] = tuple(
-            _build(Fixture, t, f"fixtures[{i}]") for i, t in enumerate(raw["fixtures"])
-        )
+        kw["fixtures"] = tuple(_build(Fixture, t, f"fixtures[{i}]") for i, t in enumerate(raw["fixtures"]))
     if "cable" in raw:
         kw["cable"] = _build(CableSetup, raw["cable"], "cable")
     if "sensor" in raw:

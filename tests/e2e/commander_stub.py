@@ -1,6 +1,6 @@
 """A commander process for the e2e tests: push into a clip, then wait to be killed.
 
-    python -m tests.e2e.commander_stub --connect tcp/127.0.0.1:PORT --cell e2e
+python -m tests.e2e.commander_stub --connect tcp/127.0.0.1:PORT --cell e2e
 """
 
 from __future__ import annotations

@@ -90,7 +90,9 @@ def test_the_sim_publishes_both_arms_libfranka_state_every_millisecond(sim_facto
     assert np.mean(np.diff(seqs) == 1) > 0.99  # latest-value topic: a rare drop is allowed
     s = left[-1]
     pose = s.O_T_EE.reshape(4, 4, order="F")
-    assert np.allclose(pose[3], [0, 0, 0, 1]) and np.allclose(pose[:3, :3].T @ pose[:3, :3], np.eye(3), atol=1e-9)
+    assert np.allclose(pose[3], [0, 0, 0, 1]) and np.allclose(
+        pose[:3, :3].T @ pose[:3, :3], np.eye(3), atol=1e-9
+    )
     assert pose[2, 2] < -0.99  # TCP z points down at the board
     assert s.grasping and s.control_command_success_rate == 1.0 and s.mp_id == 0
     assert truth and truth[-1].clips == ("P1", "P2", "P3", "P4")
@@ -173,7 +175,9 @@ def test_a_commander_that_dies_makes_the_arms_stop_pushing_and_hold(sim_factory,
         stub.stop()
 
     def held() -> bool:
-        return all((s := c.latest(a)) is not None and s.mp_id == 0 and s.wall_ns > t_kill for a in ("left", "right"))
+        return all(
+            (s := c.latest(a)) is not None and s.mp_id == 0 and s.wall_ns > t_kill for a in ("left", "right")
+        )
 
     wait_for(held, HOLD_BOUND_S + MESSAGE_TIMEOUT_S, "both arms to hold")
     with c.lock:

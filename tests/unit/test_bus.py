@@ -389,9 +389,7 @@ def test_explicit_endpoints_and_scouting_reach_the_zenoh_config() -> None:
     assert parsed["scouting"]["multicast"]["enabled"] is True
 
 
-@pytest.mark.parametrize(
-    "endpoint", ["127.0.0.1:7447", "tcp/127.0.0.1", "tcp//:7447", "tcp/host:99999", ""]
-)
+@pytest.mark.parametrize("endpoint", ["127.0.0.1:7447", "tcp/127.0.0.1", "tcp//:7447", "tcp/host:99999", ""])
 def test_an_endpoint_that_is_not_proto_host_port_is_rejected(endpoint: str) -> None:
     with pytest.raises(ConfigError, match="connect=.* must look like proto/host:port"):
         BusConfig(connect=(endpoint,))

@@ -393,16 +393,12 @@ def test_a_message_holding_nan_cannot_be_built_so_it_can_never_be_encoded() -> N
     q[3] = np.nan
     valid = make_arm_state(np.random.default_rng(SEED))
 
-    with pytest.raises(
-        MessageError, match=r"arm_state\.q_rad: non-finite value nan at index \(3,\)"
-    ):
+    with pytest.raises(MessageError, match=r"arm_state\.q_rad: non-finite value nan at index \(3,\)"):
         dataclasses.replace(valid, q_rad=q)
 
 
 def test_an_int_msgpack_cannot_carry_is_refused_when_built() -> None:
-    with pytest.raises(
-        MessageError, match=r"gripper_command\.stamp_ns: .* does not fit in 64 bits"
-    ):
+    with pytest.raises(MessageError, match=r"gripper_command\.stamp_ns: .* does not fit in 64 bits"):
         GripperCommand(stamp_ns=2**64, seq=0, arm="left", commander="x", grasp=True)
 
 

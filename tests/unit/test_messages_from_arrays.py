@@ -80,9 +80,7 @@ def test_huge_but_finite_values_whose_sum_overflows_are_accepted() -> None:
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf], ids=["nan", "inf", "-inf"])
 @pytest.mark.parametrize("name", FLOAT_ARRAYS)
-def test_a_non_finite_value_in_a_float_array_raises_naming_that_field(
-    name: str, bad: float
-) -> None:
+def test_a_non_finite_value_in_a_float_array_raises_naming_that_field(name: str, bad: float) -> None:
     fields = arm_state_fields(np.random.default_rng(SEED))
     fields[name] = fields[name].copy()
     fields[name][3] = bad

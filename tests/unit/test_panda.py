@@ -75,10 +75,7 @@ def _reference_gravity_torques(q: np.ndarray, gravity: np.ndarray) -> np.ndarray
     """
     frames = panda.link_frames(q)
     flange = frames[panda.N_JOINTS]
-    masses = [
-        (link.mass_kg, frames[i] @ (*link.com_m, 1.0))
-        for i, link in enumerate(panda.GAZ_2019_LINKS)
-    ]
+    masses = [(link.mass_kg, frames[i] @ (*link.com_m, 1.0)) for i, link in enumerate(panda.GAZ_2019_LINKS)]
     masses.append((panda.HAND_MASS_KG, flange @ (*panda.HAND_COM_FLANGE_M, 1.0)))
     masses.append((panda.GRASP_MASS_KG, panda.ee_fk(q)[:, 3]))
     tau = np.zeros(panda.N_JOINTS)
@@ -177,9 +174,7 @@ def test_joint_ranges_equal_the_published_limits() -> None:
 def test_link_masses_centres_and_inertias_equal_the_identified_ones() -> None:
     model, _ = _compile([LEFT])
     published_masses = (4.970684, 0.646926, 3.228604, 3.587895, 1.225946, 1.666555, 0.735522)
-    for name, link, mass in zip(
-        LEFT.link_bodies, panda.GAZ_2019_LINKS, published_masses, strict=True
-    ):
+    for name, link, mass in zip(LEFT.link_bodies, panda.GAZ_2019_LINKS, published_masses, strict=True):
         body = model.body(name)
         assert body.mass[0] == pytest.approx(mass, abs=1e-12), name
         # MuJoCo stores the inertia in its principal frame: compare the full tensor.
@@ -237,9 +232,7 @@ def test_gravity_compensated_arm_holds_the_ready_pose_for_one_second() -> None:
 
 def test_actuators_are_torque_motors_limited_to_tau_max() -> None:
     model, _ = _compile([LEFT])
-    for name, joint, tau in zip(
-        LEFT.actuator_names, LEFT.joint_names, panda.TAU_MAX_NM, strict=True
-    ):
+    for name, joint, tau in zip(LEFT.actuator_names, LEFT.joint_names, panda.TAU_MAX_NM, strict=True):
         act = model.actuator(name)
         assert act.trnid[0] == model.joint(joint).id, name
         assert act.gear[0] == 1.0

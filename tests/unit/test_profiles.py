@@ -63,25 +63,19 @@ def test_a_rising_profile_matches_its_closed_form_at_mid_rise(kind: str) -> None
 
 
 def test_at_mid_rise_log_is_above_linear_which_is_above_exp() -> None:
-    log, linear, exp = (
-        profile_fraction(k, T_RISE_S / 2, T_RISE_S) for k in ("log", "linear", "exp")
-    )
+    log, linear, exp = (profile_fraction(k, T_RISE_S / 2, T_RISE_S) for k in ("log", "linear", "exp"))
     assert log > linear > exp
 
 
 @pytest.mark.parametrize("t_s", [-1.0, 0.0, T_RISE_S / 2, T_RISE_S, 100.0])
 @pytest.mark.parametrize("t_rise_s", [T_RISE_S, 0.0, -1.0])
-def test_the_constant_profile_is_one_whatever_the_time_and_rise_time(
-    t_s: float, t_rise_s: float
-) -> None:
+def test_the_constant_profile_is_one_whatever_the_time_and_rise_time(t_s: float, t_rise_s: float) -> None:
     assert profile_fraction("constant", t_s, t_rise_s) == 1.0
 
 
 @pytest.mark.parametrize("kind", RISING)
 @pytest.mark.parametrize("t_rise_s", [0.0, -T_RISE_S])
-def test_a_rising_profile_with_a_non_positive_rise_time_is_a_value_error(
-    kind: str, t_rise_s: float
-) -> None:
+def test_a_rising_profile_with_a_non_positive_rise_time_is_a_value_error(kind: str, t_rise_s: float) -> None:
     with pytest.raises(ValueError, match=r"t_rise_s=.* must be > 0"):
         profile_fraction(kind, 0.1, t_rise_s)
 

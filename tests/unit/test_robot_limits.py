@@ -145,9 +145,7 @@ BROKEN_ALONE: dict[str, tuple[dict[str, Any], str]] = {
 
 
 @pytest.mark.parametrize(("change", "field"), BROKEN_ALONE.values(), ids=BROKEN_ALONE.keys())
-def test_a_command_breaking_one_limit_is_refused_on_that_field(
-    change: dict[str, Any], field: str
-) -> None:
+def test_a_command_breaking_one_limit_is_refused_on_that_field(change: dict[str, Any], field: str) -> None:
     problems = check_command(command(**change), BASE_POS_M)
     assert [p.field for p in problems] == [field]
     assert problems[0].reason
@@ -296,9 +294,7 @@ def test_hold_zeroes_the_feedforward() -> None:
 
 def test_the_orientation_error_of_a_rotation_with_itself_is_zero() -> None:
     rot = random_rotation(np.random.default_rng(SEED))
-    np.testing.assert_allclose(
-        orientation_error(rot, rot), np.zeros(3), rtol=0, atol=ORIENTATION_TOL
-    )
+    np.testing.assert_allclose(orientation_error(rot, rot), np.zeros(3), rtol=0, atol=ORIENTATION_TOL)
 
 
 @pytest.mark.parametrize("angle", [1e-3, 0.05, -0.05, 0.3])
@@ -342,9 +338,7 @@ def test_a_position_error_along_an_object_axis_pulls_with_that_axis_stiffness(ax
     direction = frame_rot[:, axis]  # the object axis, in world coordinates
     pos = sp.pos_m - error_m * direction  # the target is error_m ahead along it
     wrench = task_wrench(sp, pos, sp.rot.copy(), np.zeros(6))
-    np.testing.assert_allclose(
-        wrench[:3], stiffness[axis] * error_m * direction, rtol=0, atol=WRENCH_TOL
-    )
+    np.testing.assert_allclose(wrench[:3], stiffness[axis] * error_m * direction, rtol=0, atol=WRENCH_TOL)
     np.testing.assert_allclose(wrench[3:], np.zeros(3), rtol=0, atol=WRENCH_TOL)
 
 

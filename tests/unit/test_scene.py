@@ -233,9 +233,7 @@ def test_the_design_frame_quaternion_is_a_unit_quaternion_for_the_fixture_yaw(
     _, quat = scene.design_frame("P1")
     assert math.isclose(float(np.linalg.norm(quat)), 1.0, abs_tol=QUAT_NORM_TOL)
     yaw = math.radians(yaw_deg)
-    rot_z = np.array(
-        [[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1.0]]
-    )
+    rot_z = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1.0]])
     np.testing.assert_allclose(quat_to_mat(quat), rot_z, rtol=0, atol=ROT_TOL)
 
 
