@@ -21,6 +21,7 @@ pytestmark = pytest.mark.e2e
 
 TICK_NS = 1_000_000
 STATE_WINDOW_S = 1.0
+MIN_DELIVERED_FRACTION = 0.9  # of consecutive state samples, on a loaded 2-core VM
 MESSAGE_TIMEOUT_S = 10.0
 # Generous bounds: the VM stalls now and then; the numbers are benchmarks.
 HOLD_BOUND_S = 1.0
@@ -87,7 +88,8 @@ def test_the_sim_publishes_both_arms_libfranka_state_every_millisecond(sim_facto
     stamps = np.array([s.stamp_ns for s in left])
     # Sim time advances one control period per tick, and ticks are numbered.
     assert np.all(np.diff(stamps) == TICK_NS * np.diff(seqs))
-    assert np.mean(np.diff(seqs) == 1) > 0.99  # latest-value topic: a rare drop is allowed
+    # A latest-value topic drops under congestion by design (the estimator counts gaps).
+    assert np.mean(np.diff(seqs) == 1) > MIN_DELIVERED_FRACTION
     s = left[-1]
     pose = s.O_T_EE.reshape(4, 4, order="F")
     assert np.allclose(pose[3], [0, 0, 0, 1]) and np.allclose(
