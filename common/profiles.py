@@ -7,10 +7,13 @@ from typing import Final
 
 PROFILES: Final = ("constant", "linear", "log", "exp")
 
-# Shape constants: the log and exp patterns are normalised so that f(0) = 0,
-# f(T) = F and df/dt > 0 on [0, T] (the paper's insertion prerequisite).
-_LOG_GAIN: Final = 9.0  # log1p(9 s) / log(10): steep start, flat end
-_EXP_GAIN: Final = 3.0  # (e^{3 s} - 1) / (e^3 - 1): flat start, steep end
+# Shape constants: every pattern is normalised so that f(0) = 0, f(T) = F and
+# df/dt > 0 on [0, T] (the paper's insertion prerequisite).
+_LOG_GAIN: Final = 9.0  # log1p(9 s) / log(10): concave, a quarter of the way at 2 % of T
+# The paper's "exponential" push saturates: Fig. 5 plots only its first 800 ms of
+# T_push = 3000 ms "as f_push remains quasi-constant afterwards". With rate 15/T,
+# (1 - e^{-15 s}) / (1 - e^{-15}) is at 98 % by 800 ms of 3000.
+_EXP_RATE: Final = 15.0
 
 
 def profile_fraction(kind: str, t_s: float, t_rise_s: float) -> float:
@@ -34,5 +37,5 @@ def profile_fraction(kind: str, t_s: float, t_rise_s: float) -> float:
     if kind == "log":
         return math.log1p(_LOG_GAIN * s) / math.log1p(_LOG_GAIN)
     if kind == "exp":
-        return math.expm1(_EXP_GAIN * s) / math.expm1(_EXP_GAIN)
+        return math.expm1(-_EXP_RATE * s) / math.expm1(-_EXP_RATE)
     raise ValueError(f"profile={kind!r} is invalid: must be one of {PROFILES}")

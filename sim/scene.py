@@ -152,8 +152,9 @@ class Scene:
     board: Board = field(default_factory=Board)
     fixtures: tuple[Fixture, ...] = (
         Fixture("P1", "U1", (0.52, 0.18), dz_m=-0.010),
-        Fixture("P2", "C1", (0.58, 0.06), dz_m=0.003),
-        Fixture("P3", "C3", (0.52, -0.06), dz_m=0.005),
+        # C clips open in different directions (the paper's C1..C3 differ so).
+        Fixture("P2", "C1", (0.58, 0.06), yaw_deg=-100.0, dz_m=0.003),
+        Fixture("P3", "C3", (0.52, -0.06), yaw_deg=-80.0, dz_m=0.005),
         Fixture("P4", "C3", (0.58, -0.18), dz_m=0.0),
     )
     cable: CableSetup = field(default_factory=CableSetup)

@@ -13,12 +13,14 @@ T_RISE_S = 0.8
 N_SAMPLES = 1000
 RISING = ["linear", "log", "exp"]
 # Closed forms of the fractions at mid-rise (s = 1/2), kept here as the slow
-# reference: log1p(9 s) / log(10) and (e^{3 s} - 1) / (e^3 - 1) [-].
+# reference: log1p(9 s) / log(10) and the saturating (1 - e^{-15 s}) / (1 - e^{-15}) [-].
 MID_RISE = {
     "linear": 0.5,
     "log": math.log(5.5) / math.log(10.0),
-    "exp": (math.exp(1.5) - 1.0) / (math.exp(3.0) - 1.0),
+    "exp": (1.0 - math.exp(-7.5)) / (1.0 - math.exp(-15.0)),
 }
+# The paper's exponential push is quasi-constant after 800 ms of T_push = 3000 ms (Fig. 5).
+EXP_QUASI_CONSTANT_FRACTION = 0.97
 FRACTION_TOL = 1e-12  # [-]
 
 
@@ -62,9 +64,13 @@ def test_a_rising_profile_matches_its_closed_form_at_mid_rise(kind: str) -> None
     assert got == pytest.approx(MID_RISE[kind], abs=FRACTION_TOL)
 
 
-def test_at_mid_rise_log_is_above_linear_which_is_above_exp() -> None:
+def test_at_mid_rise_exp_is_above_log_which_is_above_linear() -> None:
     log, linear, exp = (profile_fraction(k, T_RISE_S / 2, T_RISE_S) for k in ("log", "linear", "exp"))
-    assert log > linear > exp
+    assert exp > log > linear
+
+
+def test_the_exponential_push_is_quasi_constant_after_800_ms_of_3000_as_in_fig_5() -> None:
+    assert profile_fraction("exp", 0.8, 3.0) > EXP_QUASI_CONSTANT_FRACTION
 
 
 @pytest.mark.parametrize("t_s", [-1.0, 0.0, T_RISE_S / 2, T_RISE_S, 100.0])

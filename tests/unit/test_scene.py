@@ -238,7 +238,7 @@ def test_the_design_frame_quaternion_is_a_unit_quaternion_for_the_fixture_yaw(
 
 
 def test_at_yaw_minus_90_the_insertion_axis_is_world_x_and_the_cable_world_minus_y() -> None:
-    _, quat = Scene().design_frame("P2")
+    _, quat = Scene().design_frame("P4")  # P4 sits at yaw -90
     rot = quat_to_mat(quat)
     np.testing.assert_allclose(rot[:, 1], [1.0, 0.0, 0.0], rtol=0, atol=ROT_TOL)
     np.testing.assert_allclose(rot[:, 0], [0.0, -1.0, 0.0], rtol=0, atol=ROT_TOL)
