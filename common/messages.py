@@ -554,3 +554,90 @@ class SimStatus(Message):
     arm: str  # arm concerned ("" if none)
     field: str  # offending message field, e.g. "stiffness_n_m" ("" if none)
     message: str  # human-readable detail
+
+
+# --------------------------------------------------------------------------- estimator
+
+DETECTORS = ("cci", "fc", "dfdt", "cusum")  # ours (CEI + CCI), the paper's two baselines, CUSUM
+MP_PHASES = ("other", "contact", "pause", "insertion")
+
+
+@message("mp_context")
+class MPContext(Message):
+    """What the supervisor is doing, so the estimator knows how to read the forces.
+
+    Published before the set-points of an MP are sent; keyed by ``mp_id``, which
+    the sim echoes in every ``ArmState`` while that set-point is in force.
+    """
+
+    stamp_ns: int  # supervisor time [ns]
+    seq: int  # per-supervisor sequence number
+    commander: str  # the supervisor's id
+    mp_id: int  # set-point id the arms will report while this MP runs
+    mp_name: str  # "approach", "stretch", "contact", "pause", "insertion", "fixed", ...
+    attempt: int  # clip-fixing iteration id; the contact-state sequence restarts when it changes
+    fixture: str  # active fixture, e.g. "P2"
+    frame_pos_m: FloatArray = array(3)  # active object frame origin in world [m]
+    frame_quat_wxyz: FloatArray = array(4)  # active object frame orientation (y: insertion axis)
+    wall_ns: int  # time.monotonic_ns() at publish [ns]
+
+
+@message("indicators")
+class Indicators(Message):
+    """The estimator's per-tick output: forces, indicators and every detector's state."""
+
+    stamp_ns: int  # sim time of the tick [ns]
+    seq: int  # sim tick number
+    mp_id: int  # set-point in force at this tick
+    attempt: int  # clip-fixing iteration
+    phase: str = scalar(choices=MP_PHASES)  # how the estimator reads this tick
+    f_c_raw_n: float  # both arms' O_F_ext_hat_K along the insertion axis, summed [N]
+    f_c_n: float  # the same after the causal Bartlett window [N]
+    f_push_n: float  # both arms' applied feed-forward along the insertion axis [N]
+    rho_e: float  # CEI f_c / f_push (0 when f_push is ~0) [-]
+    rho_c: float  # CCI d f_c / d f_push over the stride (0 when not valid) [-]
+    rho_c_valid: bool  # d f_push over the stride was large enough to divide by
+    mu: float  # cumulative mean of rho_c up to the previous valid sample [-]
+    sigma: float  # cumulative standard deviation of rho_c, likewise [-]
+    dfdt_n_s: float  # d f_c / dt over the stride (the rate baseline's signal) [N/s]
+    state_cci: int  # contact state by CEI + CCI (ours), 0 or 1
+    state_fc: int  # by the constant force threshold F_c
+    state_dfdt: int  # by d f_c / dt under the z-score test
+    state_cusum: int  # by two-sided CUSUM on rho_c
+    source_wall_ns: int  # ArmState.wall_ns of the later arm sample of this tick [ns]
+    wall_ns: int  # time.monotonic_ns() at publish [ns]
+
+
+@message("contact_event")
+class ContactEvent(Message):
+    """A transition of one detector's contact state, with the sequence so far."""
+
+    stamp_ns: int  # sim time of the tick where the transition was detected [ns]
+    seq: int  # sim tick number
+    mp_id: int  # set-point in force
+    attempt: int  # clip-fixing iteration
+    fixture: str  # active fixture
+    detector: str = scalar(choices=DETECTORS)  # which detector changed state
+    state: int = scalar(bounds=(0, 1))  # the new state
+    zeta: FloatArray = array(-1)  # contact-state sequence of this attempt, e.g. [0, 1, 0]
+    zeta_t_s: FloatArray = array(-1)  # sim time of each entry of zeta [s]
+    wall_ns: int  # time.monotonic_ns() at publish [ns]
+
+    def check(self) -> None:
+        if len(self.zeta) != len(self.zeta_t_s):
+            raise self.invalid("zeta_t_s", f"expected {len(self.zeta)} entries, got {len(self.zeta_t_s)}")
+
+
+@message("estimator_status")
+class EstimatorStatus(Message):
+    """Health counters of the estimator; it keeps running through all of these."""
+
+    stamp_ns: int  # sim time of the last processed tick [ns]
+    seq: int  # per-estimator sequence number
+    ticks: int  # ticks processed
+    gaps: int  # ticks missing from the arms' sequence numbers
+    stale: int  # ticks dropped: no MP context for their mp_id in time, or too old
+    bad_samples: int  # samples skipped: non-finite, malformed or of the wrong arm/kind
+    unmatched: int  # ticks for which only one arm's sample arrived
+    core_p99_us: float  # core cost per sample over the last status period, 99th percentile [us]
+    message: str  # human-readable summary
