@@ -36,7 +36,12 @@ How the indicators are taken from sampled, noisy data
   ``rearm_s`` (it neither tests nor learns), so the transient of the change
   itself neither fires again nor inflates sigma: a detachment followed by the
   cable hitting the rear wall shows as [.., 1, 0, 1].
-- Changes are tested only after the CEI established contact in this attempt.
+- Changes are tested only after the CEI established contact in this attempt,
+  and, in the insertion MP, once the contact is quasi-static — the paper's
+  prerequisite for rho_c ~ 1: ``|rho_e - 1| < quasi_static_tol`` with
+  ``f_push >= min_push_n``. Until then (the cable may still be unloading the
+  contact MP's push while the insertion push restarts from 0) nothing is tested
+  or learnt; the warm-up counts from there.
 - **Baselines**, same samples, same rules: ``fc`` — a constant force threshold
   ``F_c``: armed once ``f_c`` has exceeded ``F_c`` in the insertion MP, detachment
   when it falls below, re-establishment when it rises above again; ``dfdt`` —
@@ -90,6 +95,8 @@ class EstimatorConfig:
         stride_s: difference stride of the CCI and rate quotients [s].
         min_dpush_n: least push rise over the stride for a valid CCI [N].
         min_push_n: push below which the CEI is 0 and no test is armed [N].
+        quasi_static_tol: the insertion tests arm once ``|f_c / f_push - 1|`` is
+            below this (the paper's quasi-static prerequisite, rho_c ~ 1).
         warmup_s: valid samples before the test is armed at MP start [s].
         rearm_s: valid samples before it is armed again after a transition [s].
         sigma_floor_cci: least sigma of the CCI test [-].
@@ -107,6 +114,7 @@ class EstimatorConfig:
     stride_s: float = 0.050
     min_dpush_n: float = 0.15
     min_push_n: float = 1.0
+    quasi_static_tol: float = 0.2
     warmup_s: float = 0.100
     rearm_s: float = 0.030
     sigma_floor_cci: float = 0.05
@@ -125,6 +133,7 @@ class EstimatorConfig:
             "stride_s": (0.0, 2.0, "(0, 2] s and at least one sample"),
             "min_dpush_n": (0.0, 10.0, "(0, 10] N"),
             "min_push_n": (0.0, 40.0, "(0, 40] N"),
+            "quasi_static_tol": (0.0, 10.0, "(0, 10]"),
             "warmup_s": (-1.0, 10.0, "[0, 10] s"),
             "rearm_s": (-1.0, 10.0, "[0, 10] s"),
             "sigma_floor_cci": (0.0, 100.0, "(0, 100]"),
@@ -351,6 +360,7 @@ class ContactEstimator:
         self._gp = 0.0
         self._gm = 0.0
         self._fc_armed = False
+        self._quasi_static = False
         self.seqs = [_Sequence(c.max_transitions) for _ in DETECTORS]
         self.mp_id: int | None = None
         self.attempt: int | None = None
@@ -387,6 +397,7 @@ class ContactEstimator:
             self._restart_tests(self._warm)
             self._hist_n = 0
             self._fc_armed = False
+            self._quasi_static = False
         f_c = self._smooth.push(f_c_raw)
         # Stride history of the smoothed force and the push (ring of k + 1).
         k = self._k
@@ -421,6 +432,12 @@ class ContactEstimator:
             # Changes are tested only once contact was established: a missed
             # contact stays [0] whatever the push does next.
             pushing = f_push >= c.min_push_n
+            if not self._quasi_static:
+                # The cable may still be unloading the contact MP's push while
+                # this push restarts from 0: nothing is tested or learnt until
+                # f_c and f_push agree.
+                self._quasi_static = pushing and abs(rho_e - 1.0) < c.quasi_static_tol
+                pushing = self._quasi_static
             if valid and pushing:
                 self._step_ztest(CCI, self._cci, rho_c, t_ns, events)
                 self._step_cusum(rho_c, t_ns, events)

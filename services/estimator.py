@@ -1,0 +1,204 @@
+"""The 1 kHz contact estimator process: arm state in, indicators and contact events out.
+
+It subscribes to both arms' state and the supervisor's MP context, joins the
+two arms' samples by tick (``services.ticks``), runs the pure core
+(``services.core.estimator``) on every tick and publishes the indicators of
+every tick, a contact event on every transition of any detector, and 1 Hz
+health counters. Bad input is counted and skipped; the loop never stops on it.
+
+    clipfix-estimator --connect tcp/127.0.0.1:7447 --cell cell0
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import threading
+import time
+from collections import deque
+
+import numpy as np
+
+from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
+from common.errors import ClipFixError
+from common.keys import Keys
+from common.messages import (
+    MP_PHASES,
+    ArmState,
+    ContactEvent,
+    EstimatorStatus,
+    Indicators,
+    MPContext,
+)
+from services.core.estimator import DETECTORS, ContactEstimator, EstimatorConfig
+from services.ticks import Tick, TickAssembler
+
+logger = logging.getLogger("clipfix.estimator")
+
+ROLE = "estimator"
+STATUS_PERIOD_S = 1.0
+COST_WINDOW = 1000
+
+
+class EstimatorNode:
+    """The estimator over any bus: callbacks in, messages out.
+
+    Args:
+        bus: an open bus.
+        keys: the cell's keys.
+        config: the core's parameters.
+    """
+
+    def __init__(self, bus: ZenohBus, keys: Keys, config: EstimatorConfig) -> None:
+        self.bus = bus
+        self.keys = keys
+        self.core = ContactEstimator(config)
+        self.ticks = TickAssembler()
+        self.lock = threading.Lock()
+        self.costs: deque[float] = deque(maxlen=COST_WINDOW)
+        self.processed = 0
+        self.last_stamp_ns = 0
+        self._status_seq = 0
+        self._event_seq = 0
+        self._pub_ind = bus.publisher(keys.estimator_indicators(), express=True)
+        self._pub_evt = bus.publisher(keys.estimator_events(), drop=False)
+        self._pub_status = bus.publisher(keys.estimator_status(), drop=False)
+        self._subs = [
+            bus.subscribe(keys.arm_state_all(), self._on_state, expect=ArmState),
+            bus.subscribe(keys.supervisor_context(), self._on_context, expect=MPContext),
+        ]
+
+    # ---------------------------------------------------------- bus threads
+    def _on_state(self, msg: ArmState) -> None:
+        with self.lock:
+            for tick in self.ticks.add_state(msg):
+                self._process(tick)
+
+    def _on_context(self, msg: MPContext) -> None:
+        with self.lock:
+            for tick in self.ticks.add_context(msg):
+                self._process(tick)
+
+    def _process(self, t: Tick) -> None:
+        t0 = time.perf_counter()
+        out = self.core.update(t.stamp_ns, t.f_c_raw, t.f_push, t.phase, t.mp_id, t.attempt)
+        self.costs.append(time.perf_counter() - t0)
+        self.processed += 1
+        self.last_stamp_ns = t.stamp_ns
+        s = out.states
+        self._pub_ind.put(
+            Indicators.from_arrays(
+                stamp_ns=t.stamp_ns,
+                seq=t.seq,
+                mp_id=t.mp_id,
+                attempt=t.attempt,
+                phase=MP_PHASES[int(t.phase)],
+                f_c_raw_n=out.f_c_raw,
+                f_c_n=out.f_c,
+                f_push_n=out.f_push,
+                rho_e=out.rho_e,
+                rho_c=out.rho_c,
+                rho_c_valid=out.rho_c_valid,
+                mu=out.mu,
+                sigma=out.sigma,
+                dfdt_n_s=out.dfdt,
+                state_cci=s[0],
+                state_fc=s[1],
+                state_dfdt=s[2],
+                state_cusum=s[3],
+                source_wall_ns=t.source_wall_ns,
+                wall_ns=time.monotonic_ns(),
+            )
+        )
+        for d, state in out.events:
+            name = DETECTORS[d]
+            self._event_seq += 1
+            zeta = self.core.zeta(name)
+            times = self.core.zeta_times_ns(name)
+            self._pub_evt.put(
+                ContactEvent(
+                    stamp_ns=t.stamp_ns,
+                    seq=self._event_seq,
+                    mp_id=t.mp_id,
+                    attempt=t.attempt,
+                    fixture=t.fixture,
+                    detector=name,
+                    state=state,
+                    zeta=np.array(zeta, dtype=float),
+                    zeta_t_s=np.array(times, dtype=float) * 1e-9,
+                    wall_ns=time.monotonic_ns(),
+                )
+            )
+            if name == "cci":
+                logger.info(
+                    "attempt %d %s: zeta %s at t=%.3f s", t.attempt, t.fixture, list(zeta), t.stamp_ns * 1e-9
+                )
+
+    # ---------------------------------------------------------- main thread
+    def publish_status(self) -> EstimatorStatus:
+        with self.lock:
+            costs = np.array(self.costs) if self.costs else np.zeros(1)
+            a = self.ticks
+            bad = a.bad_samples + self.bus.decode_errors
+            self._status_seq += 1
+            msg = EstimatorStatus(
+                stamp_ns=self.last_stamp_ns,
+                seq=self._status_seq,
+                ticks=self.processed,
+                gaps=a.gaps,
+                stale=a.stale,
+                bad_samples=bad,
+                unmatched=a.unmatched,
+                core_p99_us=float(np.percentile(costs, 99) * 1e6),
+                message=f"ticks={self.processed} gaps={a.gaps} stale={a.stale} bad={bad} "
+                f"unmatched={a.unmatched}",
+            )
+        self._pub_status.put(msg)
+        return msg
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="clipfix-estimator", description=__doc__.split("\n\n")[0])
+    p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
+    d = EstimatorConfig()
+    p.add_argument("--window-ms", type=float, default=d.window_s * 1e3, help="Bartlett window [ms]")
+    p.add_argument("--E", type=float, default=d.E, help="CEI establishment threshold")
+    p.add_argument("--Z", type=float, default=d.Z, help="z-score of the change tests")
+    p.add_argument("--F-c", dest="F_c", type=float, default=d.F_c_n, help="F_c baseline threshold [N]")
+    p.add_argument("--log-level", default="INFO")
+    add_bus_arguments(p)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        keys = Keys(args.cell)
+        config = EstimatorConfig(window_s=args.window_ms * 1e-3, E=args.E, Z=args.Z, F_c_n=args.F_c)
+        bus_config = BusConfig.from_args(args)
+    except ClipFixError as exc:
+        print(f"clipfix-estimator: {exc}", file=sys.stderr)
+        return 2
+    logger.info("config %s", config)
+    logger.info("bus %s, cell %s", bus_config, args.cell)
+    with Shutdown() as shutdown, ZenohBus(bus_config) as bus:
+        node = EstimatorNode(bus, keys, config)
+        bus.declare_alive(keys.alive(ROLE, ROLE))
+        try:
+            while not shutdown.wait(STATUS_PERIOD_S):
+                node.publish_status()
+        finally:
+            node.close()
+            st = node.publish_status()
+            logger.info("stopped: %s", st.message)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

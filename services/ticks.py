@@ -1,0 +1,182 @@
+"""From bus messages to estimator ticks: join both arms by tick, read them in the active frame.
+
+``TickAssembler`` is the one place that turns ``ArmState`` and ``MPContext``
+messages into the core's per-tick inputs, so the estimator process and the
+offline replay compute exactly the same ticks from the same messages:
+
+- both arms' samples are joined by ``seq`` (the sim's tick number) and ticks
+  come out in order; a tick whose samples never both arrive is dropped and
+  counted (``unmatched``), sequence numbers that never show up are ``gaps``, a
+  sample for a tick already passed is ``stale``;
+- a tick is read in the MP context its ``mp_id`` names: the fixture's object
+  frame gives the insertion axis y, the MP name the phase. A tick whose context
+  has not arrived waits up to ``context_wait_ticks`` ticks, then goes out read
+  as ``Phase.OTHER`` and counts as ``stale``;
+- ``f_c_raw = y . (F_left + F_right)`` from ``O_F_ext_hat_K`` and ``f_push`` the
+  same from ``O_F_ff_K``.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+from common.messages import ArmState, MPContext
+from services.core.estimator import Phase
+
+ARMS = ("left", "right")
+CONTEXTS_KEPT = 256
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    """One tick of both arms, read in its MP's frame."""
+
+    seq: int
+    stamp_ns: int
+    f_c_raw: float
+    f_push: float
+    phase: Phase
+    mp_id: int
+    attempt: int
+    fixture: str
+    source_wall_ns: int  # the later of the two samples' publish times
+
+
+def insertion_axis(quat_wxyz: tuple[float, float, float, float]) -> tuple[float, float, float]:
+    """World direction of the object frame's y axis (second rotation column)."""
+    w, x, y, z = quat_wxyz
+    return (2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x))
+
+
+@dataclass
+class _Context:
+    phase: Phase
+    attempt: int
+    fixture: str
+    axis: tuple[float, float, float]
+
+
+class TickAssembler:
+    """Joins arm samples into ticks (see the module docstring).
+
+    Args:
+        arms: the arms whose samples make a tick.
+        context_wait_ticks: how long a tick may wait for its MP context.
+        match_window_ticks: how far newer ticks may run ahead before an
+            incomplete older tick is given up.
+    """
+
+    def __init__(
+        self, arms: tuple[str, ...] = ARMS, *, context_wait_ticks: int = 20, match_window_ticks: int = 20
+    ) -> None:
+        self.arms = arms
+        self.context_wait_ticks = context_wait_ticks
+        self.match_window_ticks = match_window_ticks
+        self._contexts: OrderedDict[int, _Context] = OrderedDict()
+        self._pending: dict[int, dict[str, ArmState]] = {}
+        self._ready: list[int] = []  # complete ticks not yet emitted, in order
+        self._stash: dict[int, dict[str, ArmState]] = {}  # their samples
+        self._last_seq: int | None = None
+        self._newest: int = -1
+        self._axis: tuple[float, float, float] = (0.0, 1.0, 0.0)
+        self._fixture = ""
+        self.gaps = 0
+        self.unmatched = 0
+        self.stale = 0
+        self.bad_samples = 0
+
+    # ---------------------------------------------------------------- inputs
+    def add_context(self, ctx: MPContext) -> list[Tick]:
+        """Learn an MP context; returns ticks that were waiting for it."""
+        q = ctx.frame_quat_wxyz
+        self._contexts[ctx.mp_id] = _Context(
+            Phase.of_mp(ctx.mp_name),
+            ctx.attempt,
+            ctx.fixture,
+            insertion_axis((float(q[0]), float(q[1]), float(q[2]), float(q[3]))),
+        )
+        self._contexts.move_to_end(ctx.mp_id)
+        while len(self._contexts) > CONTEXTS_KEPT:
+            self._contexts.popitem(last=False)
+        return self._release()
+
+    def add_state(self, s: ArmState) -> list[Tick]:
+        """Take one arm sample; returns the ticks it completes, in order."""
+        if s.arm not in self.arms:
+            self.bad_samples += 1
+            return []
+        if self._last_seq is not None and s.seq <= self._last_seq:
+            self.stale += 1
+            return []
+        slot = self._pending.setdefault(s.seq, {})
+        if s.arm in slot:
+            self.bad_samples += 1  # a duplicate: keep the first
+            return []
+        slot[s.arm] = s
+        if s.seq > self._newest:
+            self._newest = s.seq
+        if len(slot) == len(self.arms):
+            del self._pending[s.seq]
+            self._ready.append(s.seq)
+            self._ready.sort()
+            self._stash[s.seq] = slot
+        self._expire()
+        return self._release()
+
+    def flush(self) -> list[Tick]:
+        """Emit every complete tick now (end of a replay), waiting for nothing."""
+        out = self._release(force=True)
+        self.unmatched += len(self._pending)
+        self._pending.clear()
+        return out
+
+    # -------------------------------------------------------------- private
+    def _expire(self) -> None:
+        horizon = self._newest - self.match_window_ticks
+        if not self._pending or min(self._pending) >= horizon:
+            return
+        for seq in [q for q in self._pending if q < horizon]:
+            del self._pending[seq]
+            self.unmatched += 1
+
+    def _release(self, force: bool = False) -> list[Tick]:
+        out: list[Tick] = []
+        while self._ready:
+            seq = self._ready[0]
+            if not force and self._pending and min(self._pending) < seq:
+                break  # an older tick may still complete (until _expire gives it up)
+            slot = self._stash[seq]
+            mp_id = slot[self.arms[0]].mp_id
+            ctx = self._contexts.get(mp_id)
+            if ctx is None and mp_id != 0 and not force and self._newest - seq < self.context_wait_ticks:
+                break  # wait a little for the supervisor's context
+            self._ready.pop(0)
+            del self._stash[seq]
+            if self._last_seq is not None and seq > self._last_seq + 1:
+                self.gaps += seq - self._last_seq - 1
+            self._last_seq = seq
+            out.append(self._tick(seq, slot, ctx, mp_id))
+        return out
+
+    def _tick(self, seq: int, slot: dict[str, ArmState], ctx: _Context | None, mp_id: int) -> Tick:
+        if ctx is None:
+            if mp_id != 0:
+                self.stale += 1
+            phase, attempt = Phase.OTHER, -1
+        else:
+            phase, attempt = ctx.phase, ctx.attempt
+            self._axis, self._fixture = ctx.axis, ctx.fixture
+        ax, ay, az = self._axis
+        f_c = 0.0
+        f_p = 0.0
+        wall = 0
+        stamp = 0
+        for s in slot.values():
+            e = s.O_F_ext_hat_K
+            f = s.O_F_ff_K
+            f_c += ax * float(e[0]) + ay * float(e[1]) + az * float(e[2])
+            f_p += ax * float(f[0]) + ay * float(f[1]) + az * float(f[2])
+            wall = max(wall, s.wall_ns)
+            stamp = s.stamp_ns
+        return Tick(seq, stamp, f_c, f_p, phase, mp_id, attempt, self._fixture, wall)
