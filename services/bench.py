@@ -182,6 +182,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=20,
         help="SCHED_FIFO priority of the paced loop (0: none)",
     )
+    e = sub.add_parser("estimator", help="estimator core cost, bus latency, throughput, memory")
+    e.add_argument("--samples", type=int, default=200_000, help="core samples timed (default 200000)")
+    e.add_argument("--hour-ticks", type=int, default=3_600_000, help="ticks for the memory run (1 h)")
+    e.add_argument("--bus-s", type=float, default=10.0, help="seconds of bus latency (default 10)")
+    e.add_argument("--json", action="store_true", help="print one JSON document")
     k = sub.add_parser("_sink", help=argparse.SUPPRESS)
     k.add_argument("--seconds", type=float, default=60.0)
     add_bus_arguments(k, default_connect=())
@@ -193,12 +198,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.what == "_sink":
         cmd_sink(args)
         return 0
-    result = cmd_sim(args)
+    if args.what == "estimator":
+        from services import bench_estimator
+
+        result = bench_estimator.run(args)
+    else:
+        result = cmd_sim(args)
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        for section in ("physics_and_control", "free_running", "paced", "meets"):
-            print(f"{section}: {result[section]}")
+        for section, value in result.items():
+            print(f"{section}: {value}")
     return 0
 
 

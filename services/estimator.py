@@ -12,7 +12,9 @@ health counters. Bad input is counted and skipped; the loop never stops on it.
 from __future__ import annotations
 
 import argparse
+import gc
 import logging
+import os
 import sys
 import threading
 import time
@@ -39,6 +41,7 @@ logger = logging.getLogger("clipfix.estimator")
 ROLE = "estimator"
 STATUS_PERIOD_S = 1.0
 COST_WINDOW = 1000
+RT_PRIORITY = 0  # off: on SCHED_FIFO a zenoh runtime thread starves the others (measured)
 
 
 class EstimatorNode:
@@ -50,8 +53,10 @@ class EstimatorNode:
         config: the core's parameters.
     """
 
-    def __init__(self, bus: ZenohBus, keys: Keys, config: EstimatorConfig) -> None:
+    def __init__(self, bus: ZenohBus, keys: Keys, config: EstimatorConfig, *, rt_priority: int = 0) -> None:
         self.bus = bus
+        self.rt_priority = rt_priority
+        self._rt_threads: set[int] = set()
         self.keys = keys
         self.core = ContactEstimator(config)
         self.ticks = TickAssembler()
@@ -70,7 +75,21 @@ class EstimatorNode:
         ]
 
     # ---------------------------------------------------------- bus threads
+    def _realtime_thread(self) -> None:
+        """Put the calling bus thread on SCHED_FIFO once (it runs the 1 kHz work)."""
+        ident = threading.get_ident()
+        if ident in self._rt_threads:
+            return
+        self._rt_threads.add(ident)
+        if self.rt_priority > 0:
+            try:
+                # On Linux, pid 0 is the calling thread.
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            except (OSError, AttributeError) as exc:
+                logger.warning("real-time setup: SCHED_FIFO %d refused (%s)", self.rt_priority, exc)
+
     def _on_state(self, msg: ArmState) -> None:
+        self._realtime_thread()
         with self.lock:
             for tick in self.ticks.add_state(msg):
                 self._process(tick)
@@ -170,6 +189,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--E", type=float, default=d.E, help="CEI establishment threshold")
     p.add_argument("--Z", type=float, default=d.Z, help="z-score of the change tests")
     p.add_argument("--F-c", dest="F_c", type=float, default=d.F_c_n, help="F_c baseline threshold [N]")
+    p.add_argument(
+        "--rt-priority",
+        type=int,
+        default=RT_PRIORITY,
+        help=f"SCHED_FIFO priority of the thread that processes ticks, 0 for none "
+        f"(default {RT_PRIORITY}; refused without privileges, then normal priority)",
+    )
     p.add_argument("--log-level", default="INFO")
     add_bus_arguments(p)
     return p
@@ -188,7 +214,9 @@ def main(argv: list[str] | None = None) -> int:
     logger.info("config %s", config)
     logger.info("bus %s, cell %s", bus_config, args.cell)
     with Shutdown() as shutdown, ZenohBus(bus_config) as bus:
-        node = EstimatorNode(bus, keys, config)
+        node = EstimatorNode(bus, keys, config, rt_priority=args.rt_priority)
+        gc.collect()
+        gc.freeze()
         bus.declare_alive(keys.alive(ROLE, ROLE))
         try:
             while not shutdown.wait(STATUS_PERIOD_S):

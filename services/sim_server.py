@@ -49,8 +49,11 @@ STATS_WINDOW_TICKS = 60_000
 STATUS_PERIOD_S = 1.0
 INBOX_DEPTH = 256
 PR_SET_TIMERSLACK = 29
-# Below the kernel's own threads (50) so the loop cannot starve them.
-RT_PRIORITY = 20
+# Off by default: on a 2-core machine a SCHED_FIFO sim loop improves its own
+# p99 tick period a little (1.06 vs 1.19 ms measured) but stretches the
+# estimator's latency tail 4-10x (p99 2.6 -> 10-25 ms). 20 (below the kernel's
+# own threads at 50) when the sim runs alone.
+RT_PRIORITY = 0
 
 
 def make_realtime(priority: int) -> list[str]:

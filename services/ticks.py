@@ -118,8 +118,10 @@ class TickAssembler:
             self._newest = s.seq
         if len(slot) == len(self.arms):
             del self._pending[s.seq]
-            self._ready.append(s.seq)
-            self._ready.sort()
+            ready = self._ready
+            ready.append(s.seq)
+            if len(ready) > 1 and ready[-2] > s.seq:
+                ready.sort()
             self._stash[s.seq] = slot
         self._expire()
         return self._release()
@@ -173,10 +175,11 @@ class TickAssembler:
         wall = 0
         stamp = 0
         for s in slot.values():
-            e = s.O_F_ext_hat_K
-            f = s.O_F_ff_K
-            f_c += ax * float(e[0]) + ay * float(e[1]) + az * float(e[2])
-            f_p += ax * float(f[0]) + ay * float(f[1]) + az * float(f[2])
+            # tolist(): plain floats, far cheaper than indexing numpy scalars
+            e0, e1, e2 = s.O_F_ext_hat_K[:3].tolist()
+            p0, p1, p2 = s.O_F_ff_K[:3].tolist()
+            f_c += ax * e0 + ay * e1 + az * e2
+            f_p += ax * p0 + ay * p1 + az * p2
             wall = max(wall, s.wall_ns)
             stamp = s.stamp_ns
         return Tick(seq, stamp, f_c, f_p, phase, mp_id, attempt, self._fixture, wall)

@@ -198,7 +198,11 @@ class RunningMean:
 
 
 class Bartlett:
-    """Causal Bartlett (triangular) smoother of ``n`` samples as two cascaded running means."""
+    """Causal Bartlett (triangular) smoother of ``n`` samples as two cascaded running means.
+
+    The two means are inlined here (the per-sample path); ``RunningMean`` is the
+    same arithmetic, kept as the readable building block and for tests.
+    """
 
     __slots__ = ("a", "b", "_m1", "_m2", "_started")
 
@@ -362,6 +366,7 @@ class ContactEstimator:
         self._fc_armed = False
         self._quasi_static = False
         self.seqs = [_Sequence(c.max_transitions) for _ in DETECTORS]
+        self._state = [0, 0, 0, 0]  # last entry of each detector's zeta (mirrors seqs)
         self.mp_id: int | None = None
         self.attempt: int | None = None
         self.ticks = 0
@@ -392,6 +397,7 @@ class ContactEstimator:
             self.attempt = attempt
             for s in self.seqs:
                 s.restart(t_ns)
+            self._state = [0, 0, 0, 0]
         if mp_id != self.mp_id:
             self.mp_id = mp_id
             self._restart_tests(self._warm)
@@ -422,11 +428,13 @@ class ContactEstimator:
                 valid = True
         seqs = self.seqs
         events: list[tuple[int, int]] = []
+        state = self._state
         if phase == Phase.CONTACT:
-            if seqs[CCI].state == 0 and rho_e > c.E:
+            if state[CCI] == 0 and rho_e > c.E:
                 for d, s in enumerate(seqs):
-                    if s.state == 0:
+                    if state[d] == 0:
                         s.append(1, t_ns)
+                        state[d] = 1
                         events.append((d, 1))
         elif phase == Phase.INSERTION and len(seqs[CCI].zeta) > 1:
             # Changes are tested only once contact was established: a missed
@@ -445,7 +453,6 @@ class ContactEstimator:
                 self._step_ztest(DFDT, self._dfdt, dfdt, t_ns, events)
             self._step_threshold(f_c, t_ns, events)
         st = self._cci.stats
-        sigma = st.std
         return Output(
             f_c_raw,
             f_c,
@@ -454,10 +461,10 @@ class ContactEstimator:
             rho_c,
             valid,
             st.mean,
-            sigma,
+            st.std,
             dfdt,
-            (seqs[0].state, seqs[1].state, seqs[2].state, seqs[3].state),
-            tuple(events),
+            (state[0], state[1], state[2], state[3]),
+            tuple(events) if events else (),
         )
 
     # ------------------------------------------------------------- private
@@ -469,18 +476,18 @@ class ContactEstimator:
         self._gm = 0.0
 
     def _step_ztest(self, d: int, test: _ZTest, x: float, t_ns: int, events: list[tuple[int, int]]) -> None:
-        seq = self.seqs[d]
-        verdict = test.step(x, seq.state, self.config.Z)
+        verdict = test.step(x, self._state[d], self.config.Z)
         if verdict:
             new = 1 if verdict > 0 else 0
-            seq.append(new, t_ns)
+            self.seqs[d].append(new, t_ns)
+            self._state[d] = new
             events.append((d, new))
             test.freeze(self._rearm)
 
     def _step_cusum(self, x: float, t_ns: int, events: list[tuple[int, int]]) -> None:
         test = self._cusum
         st = test.stats
-        seq = self.seqs[CUSUM]
+        state = self._state[CUSUM]
         c = self.config
         fired = 0
         if test.frozen:
@@ -491,29 +498,29 @@ class ContactEstimator:
             z = (x - st.mean) / sigma
             self._gp = max(0.0, self._gp + z - c.cusum_k)
             self._gm = max(0.0, self._gm - z - c.cusum_k)
-            if seq.state == 1 and self._gm > c.cusum_h:
+            if state == 1 and self._gm > c.cusum_h:
                 fired = -1
-            elif seq.state == 0 and self._gp > c.cusum_h:
+            elif state == 0 and self._gp > c.cusum_h:
                 fired = 1
         st.push(x)
         test.seen += 1
         if fired:
             new = 1 if fired > 0 else 0
-            seq.append(new, t_ns)
+            self.seqs[CUSUM].append(new, t_ns)
+            self._state[CUSUM] = new
             events.append((CUSUM, new))
             test.freeze(self._rearm)
             self._gp = 0.0
             self._gm = 0.0
 
     def _step_threshold(self, f_c: float, t_ns: int, events: list[tuple[int, int]]) -> None:
-        seq = self.seqs[FC]
         fc = self.config.F_c_n
         if not self._fc_armed:
             self._fc_armed = f_c > fc
             return
-        if seq.state == 1 and f_c < fc:
-            seq.append(0, t_ns)
-            events.append((FC, 0))
-        elif seq.state == 0 and f_c > fc:
-            seq.append(1, t_ns)
-            events.append((FC, 1))
+        state = self._state[FC]
+        if (state == 1 and f_c < fc) or (state == 0 and f_c > fc):
+            new = 1 - state
+            self.seqs[FC].append(new, t_ns)
+            self._state[FC] = new
+            events.append((FC, new))
