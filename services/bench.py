@@ -187,6 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--hour-ticks", type=int, default=3_600_000, help="ticks for the memory run (1 h)")
     e.add_argument("--bus-s", type=float, default=10.0, help="seconds of bus latency (default 10)")
     e.add_argument("--json", action="store_true", help="print one JSON document")
+    t = sub.add_parser("detect", help="every detector on the same simulated trials (Tables I, II)")
+    t.add_argument("--trials", type=int, default=3, help="trials per setting (the paper: 10)")
+    t.add_argument("--json", action="store_true", help="print one JSON document")
     k = sub.add_parser("_sink", help=argparse.SUPPRESS)
     k.add_argument("--seconds", type=float, default=60.0)
     add_bus_arguments(k, default_connect=())
@@ -202,6 +205,10 @@ def main(argv: list[str] | None = None) -> int:
         from services import bench_estimator
 
         result = bench_estimator.run(args)
+    elif args.what == "detect":
+        from services import experiments
+
+        result = experiments.run(args.trials)
     else:
         result = cmd_sim(args)
     if args.json:
