@@ -25,7 +25,10 @@ from services.core.estimator import DETECTORS, ContactEstimator, EstimatorConfig
 from sim.scene import CableSetup, Fixture, Scene
 from sim.trials import TrialRecord, TrialSpec, run_trial
 
-EARLY_S = 0.005  # a detection this much before the snap still counts (sampling) [s]
+# A detection this much before the ground-truth pocket flag still counts: the
+# force already falls as the cable passes the fingers' apex, before its centre
+# is half a radius past the throat (how the flag is defined) [s].
+EARLY_S = 0.010
 LATE_S = 0.050  # the latest useful detection after the snap [s]
 _PHASE = {0: Phase.OTHER, 1: Phase.CONTACT, 2: Phase.PAUSE, 3: Phase.INSERTION, 4: Phase.OTHER}
 POSES = {"P1": ((0.52, 0.18), -90.0), "P2": ((0.58, 0.06), -100.0), "P3": ((0.52, -0.06), -80.0)}

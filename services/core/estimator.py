@@ -16,32 +16,42 @@ How the indicators are taken from sampled, noisy data
   the two-sample-topped (1, .., M, M, .., 1)/(M(M+1))). Running sums are
   Neumaier-compensated, so nothing drifts over hours. The buffers start filled
   with the first sample (no start-up transient towards 0).
-- **CEI** ``rho_e = f_c / f_push``, 0 while ``f_push < min_push_n``.
+- **CEI** ``rho_e = f_c / f_push``, 0 while ``f_push < min_push_n``; the push is
+  smoothed by the same window as the force, so both carry the same delay.
   Establishment (state 0 -> 1) in the contact MP when ``rho_e > E``.
 - **CCI** ``rho_c = d f_c / d f_push`` as a difference quotient over a stride of
   ``stride_s`` (default: one window) of the *smoothed* force and the applied
   push: the noise of a 1 ms difference would swamp the quotient. A quotient is
-  valid only when the push rose by at least ``min_dpush_n`` over the stride
+  valid only when the (equally smoothed) push rose by at least ``min_dpush_n`` over the stride
   (the exponential push is flat after ~800 ms; dividing by ~0 is meaningless);
   invalid samples neither test nor update the statistics.
 - **Test**: ``rho_c(t)`` against ``mu, sigma`` of the valid samples *before* it
   (Welford, O(1)): detachment below ``mu - Z sigma``, re-establishment above
-  ``mu + Z sigma``, ``sigma`` floored at ``sigma_floor`` so that a run of equal
-  samples cannot make any wobble significant.
+  ``mu + Z sigma``. ``sigma`` is floored (``sigma_floor_cci`` = 0.3): the
+  quotient's noise grows as the push flattens while the cumulative sigma
+  remembers the quiet start, and Z = 2.807 applied to thousands of correlated
+  samples would otherwise raise false detachments on a steady contact.
 - **Warm-up and restarts**: the statistics restart when a new MP starts (a new
   ``mp_id``) and are cumulative from then on, as in the paper. For ``warmup_s``
   worth of valid samples with ``f_push >= min_push_n`` they only learn: at the
   start of the insertion MP the push restarts from 0 and the cable first
   settles back on the clip. After a detected transition the test is frozen for
-  ``rearm_s`` (it neither tests nor learns), so the transient of the change
+  ``rearm_s`` = a window plus a stride, as long as the change stays in the
+  quotient (it neither tests nor learns), so the transient of the change
   itself neither fires again nor inflates sigma: a detachment followed by the
-  cable hitting the rear wall shows as [.., 1, 0, 1].
+  cable hitting the rear wall later shows as [.., 1, 0, 1].
 - Changes are tested only after the CEI established contact in this attempt,
-  and, in the insertion MP, once the contact is quasi-static — the paper's
-  prerequisite for rho_c ~ 1: ``|rho_e - 1| < quasi_static_tol`` with
-  ``f_push >= min_push_n``. Until then (the cable may still be unloading the
-  contact MP's push while the insertion push restarts from 0) nothing is tested
-  or learnt; the warm-up counts from there.
+  and, in the insertion MP, once the clip is loaded by the rising push: a
+  valid ``rho_c >= loading_min_rho`` (0) with ``f_push >= min_push_n``, held
+  for ``quasi_static_s``. At the start of the insertion the push restarts from
+  0 while the cable may still press the clip with the contact MP's force and
+  unloads it slowly through the hands' damping (f_c falls as f_push rises,
+  rho_c < 0): learnt as "normal", that would make the first rise look like a
+  change. The F_c baseline obeys the same gate. (A gate on ``|rho_e - 1|``
+  would be the paper's quasi-static condition, but a fast push such as the
+  exponential one outruns the damped hands and f_c settles near half of it.)
+  Samples feed the warm-up only while the clip is loading; an unloading sample
+  before the gate latches discards what was learnt.
 - **Baselines**, same samples, same rules: ``fc`` — a constant force threshold
   ``F_c``: armed once ``f_c`` has exceeded ``F_c`` in the insertion MP, detachment
   when it falls below, re-establishment when it rises above again; ``dfdt`` —
@@ -95,12 +105,16 @@ class EstimatorConfig:
         stride_s: difference stride of the CCI and rate quotients [s].
         min_dpush_n: least push rise over the stride for a valid CCI [N].
         min_push_n: push below which the CEI is 0 and no test is armed [N].
-        quasi_static_tol: the insertion tests arm once ``|f_c / f_push - 1|`` is
-            below this (the paper's quasi-static prerequisite, rho_c ~ 1).
+        loading_min_rho: the insertion tests arm once the clip loads again:
+            rho_c at least this for ``quasi_static_s`` (no more unloading).
         warmup_s: valid samples before the test is armed at MP start [s].
-        rearm_s: valid samples before it is armed again after a transition [s].
-        sigma_floor_cci: least sigma of the CCI test [-].
-        sigma_floor_dfdt: least sigma of the rate test [N/s].
+        rearm_s: how long the tests pause after a transition [s]; a change stays in
+            the stride quotient for a window plus a stride (100 ms).
+        quasi_static_s: how long the quasi-static condition must hold [s].
+        sigma_floor_cci: least sigma of the CCI test [-]: the smallest change
+            flagged is a drop of the force gain rho_c ~ 1 by Z * 0.3 (84 %).
+        sigma_floor_dfdt: least sigma of the rate test [N/s], the same share of
+            the nominal rate F_push / T_push ~ 6.7 N/s.
         F_c_n: threshold of the constant-force baseline [N].
         cusum_k: CUSUM allowance [sigma].
         cusum_h: CUSUM decision interval [sigma].
@@ -114,11 +128,12 @@ class EstimatorConfig:
     stride_s: float = 0.050
     min_dpush_n: float = 0.15
     min_push_n: float = 1.0
-    quasi_static_tol: float = 0.2
-    warmup_s: float = 0.100
-    rearm_s: float = 0.030
-    sigma_floor_cci: float = 0.05
-    sigma_floor_dfdt: float = 0.5
+    loading_min_rho: float = 0.0
+    warmup_s: float = 0.050
+    rearm_s: float = 0.100
+    quasi_static_s: float = 0.050
+    sigma_floor_cci: float = 0.3
+    sigma_floor_dfdt: float = 2.0
     F_c_n: float = 3.0
     cusum_k: float = 2.0
     cusum_h: float = 20.0
@@ -133,9 +148,10 @@ class EstimatorConfig:
             "stride_s": (0.0, 2.0, "(0, 2] s and at least one sample"),
             "min_dpush_n": (0.0, 10.0, "(0, 10] N"),
             "min_push_n": (0.0, 40.0, "(0, 40] N"),
-            "quasi_static_tol": (0.0, 10.0, "(0, 10]"),
+            "loading_min_rho": (-10.0, 10.0, "(-10, 10]"),
             "warmup_s": (-1.0, 10.0, "[0, 10] s"),
             "rearm_s": (-1.0, 10.0, "[0, 10] s"),
+            "quasi_static_s": (-1.0, 10.0, "[0, 10] s"),
             "sigma_floor_cci": (0.0, 100.0, "(0, 100]"),
             "sigma_floor_dfdt": (0.0, 1e4, "(0, 1e4] N/s"),
             "F_c_n": (0.0, 40.0, "(0, 40] N"),
@@ -149,8 +165,8 @@ class EstimatorConfig:
                     raise ConfigError(f.name, v, "must be an integer within [3, 1000]")
                 continue
             lo, hi, text = rules[f.name]
-            ok = isinstance(v, int | float) and math.isfinite(v) and lo < v <= hi
-            if f.name in ("warmup_s", "rearm_s", "cusum_k"):
+            ok = type(v) in (int, float) and math.isfinite(v) and lo < v <= hi
+            if f.name in ("warmup_s", "rearm_s", "quasi_static_s", "cusum_k"):
                 ok = ok and v >= 0.0
             if not ok:
                 raise ConfigError(f.name, v, f"must be within {text}")
@@ -285,18 +301,14 @@ class _Sequence:
         self.t_ns = [t_ns]
         self.overflow = 0
 
-    @property
-    def state(self) -> int:
-        return self.zeta[-1]
-
     def append(self, state: int, t_ns: int) -> None:
+        # A full sequence keeps its first entries (still alternating) and counts
+        # the rest; the current state is tracked apart (ContactEstimator._state).
         if len(self.zeta) < self._max:
             self.zeta.append(state)
             self.t_ns.append(t_ns)
         else:
             self.overflow += 1
-            self.zeta[-1] = state
-            self.t_ns[-1] = t_ns
 
 
 class _ZTest:
@@ -351,6 +363,11 @@ class ContactEstimator:
         c = config or EstimatorConfig()
         self.config = c
         self._smooth = Bartlett(c.samples(c.window_s))
+        # The push is smoothed by the same window so that both sides of the
+        # quotient carry the same group delay.
+        self._smooth_push = Bartlett(c.samples(c.window_s))
+        self._qs_need = c.samples(c.quasi_static_s)
+        self._qs_run = 0
         self._k = c.samples(c.stride_s)
         self._fc_hist = [0.0] * (self._k + 1)
         self._fp_hist = [0.0] * (self._k + 1)
@@ -404,24 +421,27 @@ class ContactEstimator:
             self._hist_n = 0
             self._fc_armed = False
             self._quasi_static = False
+            self._qs_run = 0
         f_c = self._smooth.push(f_c_raw)
+        f_push_s = self._smooth_push.push(f_push)
         # Stride history of the smoothed force and the push (ring of k + 1).
         k = self._k
         i = self._hist_i
         self._fc_hist[i] = f_c
-        self._fp_hist[i] = f_push
+        self._fp_hist[i] = f_push_s
         j = i + 1 if i < k else 0  # the oldest entry, k samples back
         self._hist_i = j
         if self._hist_n <= k:
             self._hist_n += 1
         full = self._hist_n > k
-        rho_e = f_c / f_push if f_push >= c.min_push_n else 0.0
+        # Both smoothed: a raw push would run 25 ms ahead of f_c on a fast rise.
+        rho_e = f_c / f_push_s if f_push_s >= c.min_push_n else 0.0
         rho_c = 0.0
         dfdt = 0.0
         valid = False
         if full:
             d_fc = f_c - self._fc_hist[j]
-            d_fp = f_push - self._fp_hist[j]
+            d_fp = f_push_s - self._fp_hist[j]
             dfdt = d_fc / (k * c.dt_s)
             if d_fp >= c.min_dpush_n:
                 rho_c = d_fc / d_fp
@@ -442,16 +462,23 @@ class ContactEstimator:
             pushing = f_push >= c.min_push_n
             if not self._quasi_static:
                 # The cable may still be unloading the contact MP's push while
-                # this push restarts from 0: nothing is tested or learnt until
-                # f_c and f_push agree.
-                self._quasi_static = pushing and abs(rho_e - 1.0) < c.quasi_static_tol
-                pushing = self._quasi_static
-            if valid and pushing:
-                self._step_ztest(CCI, self._cci, rho_c, t_ns, events)
-                self._step_cusum(rho_c, t_ns, events)
-            if full and pushing:
-                self._step_ztest(DFDT, self._dfdt, dfdt, t_ns, events)
-            self._step_threshold(f_c, t_ns, events)
+                # this push restarts from 0. Samples feed the statistics (the
+                # warm-up) only while the clip is loading; an unloading sample
+                # before the gate latches discards what was learnt.
+                agree = pushing and valid and rho_c >= c.loading_min_rho
+                if agree:
+                    self._qs_run += 1
+                elif self._qs_run:
+                    self._qs_run = 0
+                    self._restart_tests(self._warm)
+                self._quasi_static = self._qs_run >= self._qs_need
+            if self._quasi_static or self._qs_run > 0:
+                if valid and pushing:
+                    self._step_ztest(CCI, self._cci, rho_c, t_ns, events)
+                    self._step_cusum(rho_c, t_ns, events)
+                if full and pushing:
+                    self._step_ztest(DFDT, self._dfdt, dfdt, t_ns, events)
+                self._step_threshold(f_c, t_ns, events)
         st = self._cci.stats
         return Output(
             f_c_raw,

@@ -294,13 +294,16 @@ def test_welford_equals_numpys_two_pass_mean_and_population_std_at_every_step() 
 
 
 # =========================================================================== indicators
-def test_the_cei_is_the_smoothed_force_over_the_push_and_zero_below_min_push() -> None:
+def test_the_cei_is_the_smoothed_force_over_the_equally_smoothed_push_and_zero_below_min_push() -> None:
     cfg = EstimatorConfig()
+    n = cfg.samples(cfg.window_s)
+    pushes = np.repeat([0.0, 0.5, cfg.min_push_n * 0.999, cfg.min_push_n, 6.0, 12.0], 2 * n)
+    push_s = reference_bartlett(pushes, n)
     est = ContactEstimator(cfg)
-    for i, f_push in enumerate([0.0, 0.5, cfg.min_push_n * 0.999, cfg.min_push_n, 6.0, 12.0]):
+    for i, f_push in enumerate(pushes.tolist()):
         out = est.update(T0_NS + i * DT_NS, 5.0, f_push, Phase.PAUSE, CONTACT_MP, ATTEMPT)
-        expected = out.f_c / f_push if f_push >= cfg.min_push_n else 0.0
-        assert out.rho_e == expected
+        expected = out.f_c / push_s[i] if push_s[i] >= cfg.min_push_n else 0.0
+        assert out.rho_e == pytest.approx(expected, rel=1e-9, abs=1e-12)
 
 
 def test_a_push_below_min_push_never_establishes_contact_however_large_the_force() -> None:
@@ -319,14 +322,16 @@ def test_cci_and_rate_are_difference_quotients_over_one_stride_of_the_smoothed_f
     _, outs = run(trace)
     ins = outs[trace.insertion_start :]
     f_c = np.array([o.f_c for o in ins])
-    f_p = np.array([o.f_push for o in ins])
+    # The push is smoothed by the same window as the force (same group delay).
+    n = cfg.samples(cfg.window_s)
+    f_p = reference_bartlett(np.array([o.f_push for o in outs]), n)[trace.insertion_start :]
     d_fc = f_c[k:] - f_c[:-k]
     d_fp = f_p[k:] - f_p[:-k]
     valid = d_fp >= cfg.min_dpush_n
     got = ins[k:]
     assert [o.rho_c_valid for o in got] == valid.tolist()
     rho = np.array([o.rho_c for o in got])
-    np.testing.assert_allclose(rho[valid], d_fc[valid] / d_fp[valid], rtol=0.0, atol=QUOTIENT_TOL)
+    np.testing.assert_allclose(rho[valid], d_fc[valid] / d_fp[valid], rtol=1e-9, atol=QUOTIENT_TOL)
     assert np.all(rho[~valid] == 0.0)
     dfdt = np.array([o.dfdt for o in got])
     np.testing.assert_allclose(dfdt, d_fc / (k * cfg.dt_s), rtol=0.0, atol=QUOTIENT_TOL)
@@ -432,7 +437,6 @@ REARM_BUG = (
 )
 
 
-@pytest.mark.xfail(strict=True, reason=REARM_BUG)
 def test_a_drop_then_a_rise_on_the_rear_wall_gives_zeta_0_1_0_1_within_100_ms_of_the_rise() -> None:
     trace = make_trace("linear", snap_t_s=SNAP_T_S, rear_wall_after_s=REAR_WALL_AFTER_S)
     est, _ = run(trace)
@@ -442,13 +446,15 @@ def test_a_drop_then_a_rise_on_the_rear_wall_gives_zeta_0_1_0_1_within_100_ms_of
     assert delay is not None and delay <= REESTABLISH_WITHIN_S
 
 
-@pytest.mark.xfail(strict=True, reason=REARM_BUG)
-def test_the_transient_of_a_detected_change_does_not_inflate_sigma() -> None:
+def test_the_transient_of_a_detected_change_is_neither_tested_nor_learnt() -> None:
+    cfg = EstimatorConfig()
     trace = make_trace("linear", snap_t_s=SNAP_T_S, rear_wall_after_s=REAR_WALL_AFTER_S)
-    _, outs = run(trace)
-    snap = trace.insertion_start + round(SNAP_T_S / DT_S)
-    rise = trace.insertion_start + round(trace.marks_s["rise"] / DT_S)
-    assert outs[rise].sigma < 2.0 * outs[snap - 1].sigma
+    est, outs = run(trace)
+    detect = next(i for i, o in enumerate(outs) if (0, 0) in [(d, s) for d, s in o.events if d == 0])
+    frozen = outs[detect : detect + cfg.samples(cfg.rearm_s)]
+    # Cumulative statistics, as the paper's: frozen through the transient ...
+    assert all((o.mu, o.sigma) == (outs[detect].mu, outs[detect].sigma) for o in frozen)
+    assert not any(e for o in frozen[1:] for e in o.events if e[0] == 0)
 
 
 def test_with_a_rearm_covering_the_transient_the_rise_is_found_within_100_ms() -> None:
@@ -475,8 +481,8 @@ FALSE_ALARM_BUG = (
 @pytest.mark.parametrize(
     "pattern",
     [
-        pytest.param("linear", marks=pytest.mark.xfail(strict=True, reason=FALSE_ALARM_BUG)),
-        pytest.param("log", marks=pytest.mark.xfail(strict=True, reason=FALSE_ALARM_BUG)),
+        "linear",
+        "log",
         "exp",
     ],
 )
@@ -529,9 +535,7 @@ LAG_BUG = (
 )
 
 
-@pytest.mark.parametrize(
-    "pattern", ["linear", "log", pytest.param("exp", marks=pytest.mark.xfail(strict=True, reason=LAG_BUG))]
-)
+@pytest.mark.parametrize("pattern", ["linear", "log", "exp"])
 def test_on_a_common_stretch_the_cci_is_the_gain_for_every_pattern(pattern: str) -> None:
     trace = make_trace(pattern)
     _, outs = run(trace)
@@ -563,7 +567,7 @@ UNLOADING_BUG = (
 
 @pytest.mark.parametrize(
     "pattern",
-    ["linear", "log", pytest.param("exp", marks=pytest.mark.xfail(strict=True, reason=UNLOADING_BUG))],
+    ["linear", "log", "exp"],
 )
 def test_the_cci_statistics_learn_the_settled_contact_not_the_contact_mps_unloading(pattern: str) -> None:
     trace = make_trace(pattern)
@@ -596,7 +600,6 @@ FC_CARRY_OVER_BUG = (
 )
 
 
-@pytest.mark.xfail(strict=True, reason=FC_CARRY_OVER_BUG)
 def test_the_fc_baseline_never_arms_when_the_insertion_force_stays_below_f_c() -> None:
     cfg = EstimatorConfig()
     gain = 0.1
@@ -705,7 +708,7 @@ def test_a_new_mp_id_restarts_the_warm_up_so_an_early_drop_is_only_learnt() -> N
     assert early == []
 
 
-def test_max_transitions_bounds_every_zeta_and_keeps_the_latest_state() -> None:
+def test_max_transitions_bounds_every_zeta_which_keeps_alternating_and_the_state_stays_current() -> None:
     bound = 3
     # The measured force drops to 0 and comes back every 200 ms.
     trace = make_trace("linear")
@@ -716,11 +719,14 @@ def test_max_transitions_bounds_every_zeta_and_keeps_the_latest_state() -> None:
     assert len(unbounded.zeta("fc")) > bound
     est, outs = run(trace, ContactEstimator(EstimatorConfig(max_transitions=bound)))
     for d in DETECTORS:
-        assert len(est.zeta(d)) <= bound
-        assert len(est.zeta_times_ns(d)) == len(est.zeta(d))
-        assert est.zeta(d)[-1] == outs[-1].states[DETECTORS.index(d)]
-    assert est.zeta("fc")[-1] == unbounded.zeta("fc")[-1]
-    assert est.zeta_times_ns("fc")[-1] == unbounded.zeta_times_ns("fc")[-1]
+        z = est.zeta(d)
+        assert len(z) <= bound
+        assert len(est.zeta_times_ns(d)) == len(z)
+        # A full sequence keeps its first entries, still alternating ...
+        assert z == unbounded.zeta(d)[: len(z)]
+        assert all(a != b for a, b in zip(z, z[1:], strict=False))
+        # ... and the current state is still reported.
+        assert outs[-1].states[DETECTORS.index(d)] == unbounded.zeta(d)[-1]
 
 
 # =========================================================================== constant work
@@ -836,7 +842,7 @@ BAD_VALUES = [
     ("F_c_n", 41.0, "(0, 40] N"),
     ("cusum_k", -0.5, "[0, 10] sigma"),
     ("cusum_h", 0.0, "(0, 1000] sigma"),
-    ("quasi_static_tol", 0.0, "(0, 10]"),
+    ("loading_min_rho", -10.0, "(-10, 10]"),
     ("max_transitions", 16.0, "[3, 1000]"),
     ("max_transitions", True, "[3, 1000]"),
     ("max_transitions", "16", "[3, 1000]"),
