@@ -4,9 +4,12 @@
 removed at snap-in, as in the paper's evaluation) in the MuJoCo cell and feeds
 every trial's measured forces to one ``ContactEstimator``, so CEI + CCI (ours),
 the constant threshold F_c, d f_c / dt and CUSUM all judge the very same
-samples. A detector succeeds on a trial when its first detachment comes no
-earlier than ``EARLY_S`` before and no later than ``LATE_S`` after the true
-snap-in (physics ground truth), with no detachment before that.
+samples. A detector succeeds on a trial when its first detachment comes after
+the true clip force's last peak before the cable enters the pocket (the change
+has begun: the cable is sliding past the fingers' apex) and no later than
+``LATE_S`` after the pocket entry (physics ground truth). The pocket flag
+itself (the cable's centre half a radius past the throat) comes 10-70 ms after
+the force has begun to fall, later for thicker cables.
 
 - Table I: clip C1, cable M at three poses P1..P3 (different positions and
   opening directions), linear / log / exp push.
@@ -25,11 +28,8 @@ from services.core.estimator import DETECTORS, ContactEstimator, EstimatorConfig
 from sim.scene import CableSetup, Fixture, Scene
 from sim.trials import TrialRecord, TrialSpec, run_trial
 
-# A detection this much before the ground-truth pocket flag still counts: the
-# force already falls as the cable passes the fingers' apex, before its centre
-# is half a radius past the throat (how the flag is defined) [s].
-EARLY_S = 0.010
-LATE_S = 0.050  # the latest useful detection after the snap [s]
+LATE_S = 0.050  # the latest useful detection after the pocket entry [s]
+PEAK_SEARCH_S = 0.3  # how far before the pocket entry the force peak is sought [s]
 _PHASE = {0: Phase.OTHER, 1: Phase.CONTACT, 2: Phase.PAUSE, 3: Phase.INSERTION, 4: Phase.OTHER}
 POSES = {"P1": ((0.52, 0.18), -90.0), "P2": ((0.58, 0.06), -100.0), "P3": ((0.52, -0.06), -80.0)}
 
@@ -68,10 +68,14 @@ def judge(r: TrialRecord, config: EstimatorConfig | None = None) -> dict[str, An
                 firsts[DETECTORS[d]] = float(r.t_s[i])
     k = r.first(r.in_pocket)
     snap = None if k is None else float(r.t_s[k])
-    result: dict[str, Any] = {"snap_s": snap}
+    peak = None
+    if k is not None:
+        lo = max(0, k - round(PEAK_SEARCH_S / float(r.t_s[1] - r.t_s[0])))
+        peak = float(r.t_s[lo + int(r.f_true_n[lo : k + 1].argmax())])
+    result: dict[str, Any] = {"snap_s": snap, "force_peak_s": peak}
     for name in DETECTORS:
         t = firsts.get(name)
-        ok = snap is not None and t is not None and snap - EARLY_S <= t <= snap + LATE_S
+        ok = snap is not None and peak is not None and t is not None and peak <= t <= snap + LATE_S
         result[name] = {"success": ok, "delay_ms": None if t is None or snap is None else (t - snap) * 1e3}
         result[name]["zeta"] = list(est.zeta(name))
     return result
@@ -119,7 +123,7 @@ def run(trials: int, workers: int | None = None) -> dict[str, Any]:
     return {
         "benchmark": "detect",
         "trials_per_setting": trials,
-        "success_window_ms": [-EARLY_S * 1e3, LATE_S * 1e3],
+        "success_window": f"after the true force peak, at most {LATE_S * 1e3:.0f} ms after pocket entry",
         "table_I_successes": tables.get("I", {}),
         "table_II_successes": tables.get("II", {}),
         "success_rate": overall,

@@ -172,7 +172,9 @@ def test_a_scripted_insertion_gives_zeta_0_1_0_with_the_detachment_right_after_t
         detach = [e for e in sup.events if e.detector == "cci" and e.state == 0][0]
     delay_s = (detach.stamp_ns - sup.snap_ns) * 1e-9
     print(f"{clock}: detachment {delay_s * 1e3:+.1f} ms after the true snap-in")
-    assert -0.005 <= delay_s <= DETACH_AFTER_SNAP_S
+    # "Within 50 ms of the snap-in": the force may start to fall a little before
+    # the cable's centre passes the pocket-flag line.
+    assert abs(delay_s) <= DETACH_AFTER_SNAP_S
     assert sup.indicators > 1000
     st = sup.status[-1]
     assert st.bad_samples == 0 and st.ticks > 1000
