@@ -61,3 +61,20 @@ class QueryError(ClipFixError, RuntimeError):
 
     def __str__(self) -> str:
         return f"query {self.key}: {self.reason}"
+
+
+class RecordError(ClipFixError, ValueError):
+    """A recording that cannot be written or read: missing, not a recording, corrupt.
+
+    Attributes:
+        path: the file.
+        reason: what is wrong, e.g. "record 12 at byte 3456 is corrupt: not msgpack (...)".
+    """
+
+    def __init__(self, path: object, reason: str) -> None:
+        super().__init__(path, reason)
+        self.path = path
+        self.reason = reason
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.reason}"

@@ -33,7 +33,7 @@ from common.messages import (
     Indicators,
     MPContext,
 )
-from services.core.estimator import DETECTORS, ContactEstimator, EstimatorConfig
+from services.core.estimator import DETECTORS, ContactEstimator, EstimatorConfig, Output
 from services.ticks import Tick, TickAssembler
 
 logger = logging.getLogger("clipfix.estimator")
@@ -101,57 +101,22 @@ class EstimatorNode:
 
     def _process(self, t: Tick) -> None:
         t0 = time.perf_counter()
-        out = self.core.update(t.stamp_ns, t.f_c_raw, t.f_push, t.phase, t.mp_id, t.attempt)
+        out = step(self.core, t)
         self.costs.append(time.perf_counter() - t0)
         self.processed += 1
         self.last_stamp_ns = t.stamp_ns
-        s = out.states
-        self._pub_ind.put(
-            Indicators.from_arrays(
-                stamp_ns=t.stamp_ns,
-                seq=t.seq,
-                mp_id=t.mp_id,
-                attempt=t.attempt,
-                phase=MP_PHASES[int(t.phase)],
-                f_c_raw_n=out.f_c_raw,
-                f_c_n=out.f_c,
-                f_push_n=out.f_push,
-                rho_e=out.rho_e,
-                rho_c=out.rho_c,
-                rho_c_valid=out.rho_c_valid,
-                mu=out.mu,
-                sigma=out.sigma,
-                dfdt_n_s=out.dfdt,
-                state_cci=s[0],
-                state_fc=s[1],
-                state_dfdt=s[2],
-                state_cusum=s[3],
-                source_wall_ns=t.source_wall_ns,
-                wall_ns=time.monotonic_ns(),
-            )
-        )
+        self._pub_ind.put(indicators_of(t, out, time.monotonic_ns()))
         for d, state in out.events:
-            name = DETECTORS[d]
             self._event_seq += 1
-            zeta = self.core.zeta(name)
-            times = self.core.zeta_times_ns(name)
-            self._pub_evt.put(
-                ContactEvent(
-                    stamp_ns=t.stamp_ns,
-                    seq=self._event_seq,
-                    mp_id=t.mp_id,
-                    attempt=t.attempt,
-                    fixture=t.fixture,
-                    detector=name,
-                    state=state,
-                    zeta=np.array(zeta, dtype=float),
-                    zeta_t_s=np.array(times, dtype=float) * 1e-9,
-                    wall_ns=time.monotonic_ns(),
-                )
-            )
-            if name == "cci":
+            event = contact_event_of(self.core, t, d, state, self._event_seq, time.monotonic_ns())
+            self._pub_evt.put(event)
+            if event.detector == "cci":
                 logger.info(
-                    "attempt %d %s: zeta %s at t=%.3f s", t.attempt, t.fixture, list(zeta), t.stamp_ns * 1e-9
+                    "attempt %d %s: zeta %s at t=%.3f s",
+                    t.attempt,
+                    t.fixture,
+                    list(self.core.zeta("cci")),
+                    t.stamp_ns * 1e-9,
                 )
 
     # ---------------------------------------------------------- main thread
@@ -179,6 +144,71 @@ class EstimatorNode:
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()
+
+
+# --------------------------------------------------------------------------- per tick
+# What the node does with one tick, as pure functions: the offline replay
+# (services.replay) calls the same ones, so it computes what the node published.
+
+
+def step(core: ContactEstimator, t: Tick) -> Output:
+    """Run the core on one tick."""
+    return core.update(t.stamp_ns, t.f_c_raw, t.f_push, t.phase, t.mp_id, t.attempt)
+
+
+def indicators_of(t: Tick, out: Output, wall_ns: int) -> Indicators:
+    """The ``Indicators`` message of one tick; ``wall_ns`` is the publish time [ns]."""
+    s = out.states
+    return Indicators.from_arrays(
+        stamp_ns=t.stamp_ns,
+        seq=t.seq,
+        mp_id=t.mp_id,
+        attempt=t.attempt,
+        phase=MP_PHASES[int(t.phase)],
+        f_c_raw_n=out.f_c_raw,
+        f_c_n=out.f_c,
+        f_push_n=out.f_push,
+        rho_e=out.rho_e,
+        rho_c=out.rho_c,
+        rho_c_valid=out.rho_c_valid,
+        mu=out.mu,
+        sigma=out.sigma,
+        dfdt_n_s=out.dfdt,
+        state_cci=s[0],
+        state_fc=s[1],
+        state_dfdt=s[2],
+        state_cusum=s[3],
+        source_wall_ns=t.source_wall_ns,
+        wall_ns=wall_ns,
+    )
+
+
+def contact_event_of(
+    core: ContactEstimator, t: Tick, detector: int, state: int, seq: int, wall_ns: int
+) -> ContactEvent:
+    """The ``ContactEvent`` of one transition, right after ``step`` reported it.
+
+    Args:
+        core: the core that just processed ``t`` (its zeta so far goes in the event).
+        t: the tick.
+        detector: index into ``DETECTORS`` of the detector that changed state.
+        state: its new state.
+        seq: the event's sequence number (the estimator counts its events).
+        wall_ns: the publish time [ns].
+    """
+    name = DETECTORS[detector]
+    return ContactEvent(
+        stamp_ns=t.stamp_ns,
+        seq=seq,
+        mp_id=t.mp_id,
+        attempt=t.attempt,
+        fixture=t.fixture,
+        detector=name,
+        state=state,
+        zeta=np.array(core.zeta(name), dtype=float),
+        zeta_t_s=np.array(core.zeta_times_ns(name), dtype=float) * 1e-9,
+        wall_ns=wall_ns,
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,165 @@
+"""The recorder process: every sample on a cell's keys, as received, into one record file.
+
+It subscribes raw to ``clipfix/<cell>/**`` and writes each sample with its time
+of receipt in the format of ``common.record``. The zenoh callback only appends
+to a bounded in-memory queue; the main thread writes the queue out every
+50 ms, so a slow disk never holds up the bus. If the queue is full the sample is
+dropped and counted; the counts per key are logged at exit.
+
+    clipfix-recorder --cell cell0 --out run.cfxrec --connect tcp/127.0.0.1:7447
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import logging
+import sys
+import threading
+import time
+
+from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
+from common.errors import ClipFixError, ConfigError
+from common.keys import Keys
+from common.record import FLUSH_EVERY, RecordWriter
+
+logger = logging.getLogger("clipfix.recorder")
+
+ROLE = "recorder"
+DRAIN_PERIOD_S = 0.050  # how often the main thread writes the queue out [s]
+# Samples the queue holds before it drops: ~10 s of a cell at ~5000 samples/s
+# (two arms' state, ground truth, indicators), a few tens of MB.
+MAX_QUEUE = 50_000
+
+
+class Recorder:
+    """Takes raw samples on a bus thread, writes them from the main thread.
+
+    Args:
+        writer: an open record writer.
+        max_queue: samples held between two :meth:`drain` calls before new ones are dropped.
+    """
+
+    def __init__(self, writer: RecordWriter, max_queue: int = MAX_QUEUE) -> None:
+        if type(max_queue) is not int or max_queue < 1:
+            raise ConfigError("max_queue", max_queue, "must be an int >= 1")
+        self.writer = writer
+        self.max_queue = max_queue
+        self.written: collections.Counter[str] = collections.Counter()
+        self.dropped: collections.Counter[str] = collections.Counter()
+        self._lock = threading.Lock()
+        self._queue: list[tuple[int, str, bytes]] = []
+        self._closed = False
+
+    def on_sample(self, key: str, payload: bytes) -> None:
+        """Bus thread: queue one sample (or count it as dropped); never blocks for long."""
+        recv_ns = time.monotonic_ns()
+        with self._lock:
+            if self._closed or len(self._queue) >= self.max_queue:
+                self.dropped[key] += 1
+            else:
+                self._queue.append((recv_ns, key, payload))
+
+    def drain(self) -> int:
+        """Main thread: write every queued sample; returns how many."""
+        with self._lock:
+            batch, self._queue = self._queue, []
+        write = self.writer.write
+        for recv_ns, key, payload in batch:
+            write(key, payload, recv_ns)
+            self.written[key] += 1
+        return len(batch)
+
+    def close(self) -> int:
+        """Write what is queued and refuse (count as dropped) anything later."""
+        with self._lock:
+            self._closed = True
+        return self.drain()
+
+    def summary(self) -> str:
+        """Samples written and dropped per key, one key per line."""
+        lines = [f"{sum(self.written.values())} samples written, {sum(self.dropped.values())} dropped"]
+        for key in sorted(self.written.keys() | self.dropped.keys()):
+            dropped = self.dropped[key]
+            lines.append(f"  {key}: {self.written[key]}" + (f" ({dropped} DROPPED)" if dropped else ""))
+        return "\n".join(lines)
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="clipfix-recorder", description=__doc__.split("\n\n")[0])
+    p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
+    p.add_argument("--out", required=True, metavar="FILE", help="record file to create")
+    p.add_argument("--note", default="", help="free text stored in the file's header")
+    p.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
+    p.add_argument(
+        "--max-queue",
+        type=_positive_int,
+        default=MAX_QUEUE,
+        help=f"samples held for the writer before new ones are dropped (default {MAX_QUEUE})",
+    )
+    p.add_argument(
+        "--flush-every",
+        type=_positive_int,
+        default=FLUSH_EVERY,
+        help=f"records between flushes to the OS, what a crash may lose (default {FLUSH_EVERY})",
+    )
+    p.add_argument("--log-level", default="INFO")
+    add_bus_arguments(p)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        keys = Keys(args.cell)
+        bus_config = BusConfig.from_args(args)
+        writer = RecordWriter(
+            args.out, args.cell, args.note, flush_every=args.flush_every, overwrite=args.overwrite
+        )
+    except ClipFixError as exc:
+        print(f"clipfix-recorder: {exc}", file=sys.stderr)
+        return 2
+    recorder = Recorder(writer, args.max_queue)
+    logger.info(
+        "recording %s to %s (queue %d samples, flush every %d records)",
+        keys.everything(),
+        args.out,
+        args.max_queue,
+        args.flush_every,
+    )
+    logger.info("bus %s", bus_config)
+    t0 = time.monotonic()
+    try:
+        with writer, Shutdown() as shutdown, ZenohBus(bus_config) as bus:
+            sub = bus.subscribe_raw(keys.everything(), recorder.on_sample)
+            bus.declare_alive(keys.alive(ROLE, ROLE))
+            try:
+                while not shutdown.wait(DRAIN_PERIOD_S):
+                    recorder.drain()
+            finally:
+                sub.undeclare()
+                recorder.close()
+    except OSError as exc:
+        logger.error("writing %s failed (%s); it holds what was written before", args.out, exc)
+        logger.info("%s", recorder.summary())
+        return 1
+    logger.info("stopped after %.1f s, %s: %s", time.monotonic() - t0, args.out, recorder.summary())
+    if recorder.dropped:
+        logger.warning(
+            "%d samples DROPPED: the writer fell more than %d samples behind (a slow disk?)",
+            sum(recorder.dropped.values()),
+            args.max_queue,
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
