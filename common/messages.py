@@ -613,7 +613,7 @@ class ContactEvent(Message):
     """A transition of one detector's contact state, with the sequence so far."""
 
     stamp_ns: int  # sim time of the tick where the transition was detected [ns]
-    seq: int  # sim tick number
+    seq: int  # per-estimator event number (the tick is in stamp_ns)
     mp_id: int  # set-point in force
     attempt: int  # clip-fixing iteration
     fixture: str  # active fixture

@@ -13,9 +13,6 @@ FORBIDDEN = ["zenoh", "msgpack", "mujoco"]
 
 @pytest.mark.parametrize("module", CORES)
 def test_a_pure_core_imports_none_of_zenoh_msgpack_or_mujoco(module: str) -> None:
-    code = (
-        f"import sys, {module}; "
-        f"print(','.join(m for m in {FORBIDDEN!r} if m in sys.modules))"
-    )
+    code = f"import sys, {module}; print(','.join(m for m in {FORBIDDEN!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "", f"{module} pulls in {out.stdout.strip()}"
