@@ -142,7 +142,10 @@ def cmd_sim(args: argparse.Namespace) -> dict[str, Any]:
             "paced_late_fraction_max": TARGET_LATE_FRACTION,
         },
         "meets": {
-            "free_running_rtf": free["real_time_factor"] >= TARGET_FREE_RTF,
+            # The target names the cell (both arms, the cable, four clips); the
+            # server loop's figure adds state and truth publishing on the bus.
+            "free_running_rtf_cell": physics["real_time_factor"] >= TARGET_FREE_RTF,
+            "free_running_rtf_server_loop": free["real_time_factor"] >= TARGET_FREE_RTF,
             "paced_period_p99": paced["period_p99_ms"] <= TARGET_PACED_P99_MS,
             "paced_late_fraction": paced["late_fraction"] < TARGET_LATE_FRACTION,
         },
