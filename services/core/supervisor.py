@@ -1,0 +1,213 @@
+"""The clip-fixing skill's pure core: the MP graph, the diagnosis of zeta, the re-sampling rule.
+
+No bus here. The supervisor process (to come) feeds events from the estimator
+and the arms' state, and reads which MP to run next.
+
+The skill is a directed graph of manipulation primitives held as a table:
+``TRANSITIONS[(mp, event)] -> next mp``. Every MP also exits on its time limit
+and its displacement limit (``MPLimits``); those exits lead to ``retreat`` and
+end the attempt, whose outcome is read from zeta.
+
+Diagnosis (the paper's table): ``[0, 1, 0]`` success; ``[0]`` missed contact
+(hand too high); ``[0, 1]`` at the limit entry blockage (too low, or the push
+too weak for the clip); ``[0, 1, 0, 1]`` overforce (push too strong).
+
+Re-sampling (Algorithm 1's ``SampleParam``): the hand height ``x_h^z`` and
+``F_push`` are drawn from uniform ranges with a seeded generator; after each
+failed attempt the ranges move by the anomaly:
+
+- missed contact: the opening is below the height tried: the height range's
+  top moves to ``h - step``; if that leaves less than ``min_width`` the range
+  is shifted down by ``shift``;
+- entry blockage, height at fault — the hands barely moved during the
+  insertion (``insertion_travel_m < blocked_travel_m``: a rigid base, not a
+  yielding clip, stopped the cable): the bottom moves to ``h + step`` (shifted
+  up likewise);
+- entry blockage, force at fault — the hands travelled (the clip yielded but
+  did not let the cable through): the force range's bottom moves to
+  ``F + step_f``, clipped to ``F_max``;
+- overforce: the force range's top moves to ``F - step_f``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from enum import StrEnum
+
+import numpy as np
+
+from common.errors import ConfigError
+
+
+class MP(StrEnum):
+    APPROACH = "approach"
+    STRETCH = "stretch"
+    CONTACT = "contact"
+    PAUSE = "pause"
+    INSERTION = "insertion"
+    FIXED = "fixed"
+    RETREAT = "retreat"
+    DONE = "done"
+
+
+class Event(StrEnum):
+    ARRIVED = "arrived"  # the hands reached the MP's target
+    STRETCHED = "stretched"  # the stretch has been held long enough
+    ESTABLISHED = "established"  # estimator: zeta [0, 1]
+    STILL = "still"  # hands' speed ~0
+    DETACHED = "detached"  # estimator: zeta [0, 1, 0]
+    REESTABLISHED = "reestablished"  # estimator: zeta [0, 1, 0, 1]
+    SETTLED = "settled"  # the fixed MP has held long enough
+    TIME_LIMIT = "time_limit"
+    DISPLACEMENT_LIMIT = "displacement_limit"
+
+
+# The skill's graph. Limits of any MP lead to RETREAT (the attempt ends there).
+TRANSITIONS: dict[tuple[MP, Event], MP] = {
+    (MP.APPROACH, Event.ARRIVED): MP.STRETCH,
+    (MP.STRETCH, Event.STRETCHED): MP.CONTACT,
+    (MP.CONTACT, Event.ESTABLISHED): MP.PAUSE,
+    (MP.PAUSE, Event.STILL): MP.INSERTION,
+    (MP.INSERTION, Event.DETACHED): MP.FIXED,
+    (MP.INSERTION, Event.REESTABLISHED): MP.RETREAT,
+    (MP.FIXED, Event.SETTLED): MP.DONE,
+    (MP.RETREAT, Event.ARRIVED): MP.DONE,
+}
+LIMIT_EVENTS = (Event.TIME_LIMIT, Event.DISPLACEMENT_LIMIT)
+
+
+@dataclass(frozen=True)
+class MPLimits:
+    """Time [s] and hand displacement [m] after which an MP gives up."""
+
+    time_s: float
+    displacement_m: float
+
+
+DEFAULT_LIMITS: dict[MP, MPLimits] = {
+    MP.APPROACH: MPLimits(5.0, 0.5),
+    MP.STRETCH: MPLimits(1.0, 0.02),
+    MP.CONTACT: MPLimits(3.0, 0.08),
+    MP.PAUSE: MPLimits(2.0, 0.02),
+    MP.INSERTION: MPLimits(4.0, 0.06),
+    MP.FIXED: MPLimits(1.0, 0.02),
+    MP.RETREAT: MPLimits(5.0, 0.5),
+}
+
+
+def next_mp(mp: MP, event: Event) -> MP | None:
+    """The MP after ``event`` in ``mp``; None if the event does not move the skill."""
+    if event in LIMIT_EVENTS and mp not in (MP.RETREAT, MP.DONE):
+        return MP.RETREAT
+    return TRANSITIONS.get((mp, event))
+
+
+def limit_event(mp: MP, elapsed_s: float, displacement_m: float, limits: dict[MP, MPLimits]) -> Event | None:
+    """The limit ``mp`` has hit, if any."""
+    lim = limits.get(mp)
+    if lim is None:
+        return None
+    if elapsed_s > lim.time_s:
+        return Event.TIME_LIMIT
+    if displacement_m > lim.displacement_m:
+        return Event.DISPLACEMENT_LIMIT
+    return None
+
+
+class Outcome(StrEnum):
+    SUCCESS = "success"
+    MISSED_CONTACT = "missed contact"
+    ENTRY_BLOCKAGE = "entry blockage"
+    OVERFORCE = "overforce"
+    UNEXPECTED = "unexpected"
+
+
+def diagnose(zeta: tuple[int, ...]) -> Outcome:
+    """The paper's reading of an attempt's contact-state sequence."""
+    return {
+        (0, 1, 0): Outcome.SUCCESS,
+        (0,): Outcome.MISSED_CONTACT,
+        (0, 1): Outcome.ENTRY_BLOCKAGE,
+        (0, 1, 0, 1): Outcome.OVERFORCE,
+    }.get(tuple(zeta), Outcome.UNEXPECTED)
+
+
+@dataclass(frozen=True)
+class Ranges:
+    """Uniform sampling ranges of one fixture's parameters."""
+
+    h_lo_m: float
+    h_hi_m: float
+    F_lo_n: float
+    F_hi_n: float
+
+    def __post_init__(self) -> None:
+        for name in ("h_lo_m", "h_hi_m", "F_lo_n", "F_hi_n"):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(name, getattr(self, name), "must be finite")
+        if self.h_lo_m > self.h_hi_m:
+            raise ConfigError("h_lo_m", self.h_lo_m, f"must be <= h_hi_m = {self.h_hi_m}")
+        if not 0.0 < self.F_lo_n <= self.F_hi_n:
+            raise ConfigError("F_lo_n", self.F_lo_n, f"must be within (0, F_hi_n = {self.F_hi_n}]")
+
+
+@dataclass(frozen=True)
+class ResampleRule:
+    """How far the ranges move after each kind of failure."""
+
+    step_m: float = 0.002
+    shift_m: float = 0.004
+    min_width_m: float = 0.002
+    step_f_n: float = 2.0
+    F_max_n: float = 30.0
+    blocked_travel_m: float = 0.002
+
+    def __post_init__(self) -> None:
+        for name in ("step_m", "shift_m", "min_width_m", "step_f_n", "F_max_n", "blocked_travel_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ConfigError(name, v, "must be finite and > 0")
+
+
+@dataclass(frozen=True)
+class Attempt:
+    """One clip-fixing attempt as the supervisor saw it."""
+
+    height_m: float
+    F_push_n: float
+    zeta: tuple[int, ...]
+    insertion_travel_m: float = 0.0  # hands' travel along y during the insertion MP
+
+    @property
+    def outcome(self) -> Outcome:
+        return diagnose(self.zeta)
+
+
+def sample(r: Ranges, rng: np.random.Generator) -> tuple[float, float]:
+    """(height, F_push) drawn uniformly from the ranges."""
+    return float(rng.uniform(r.h_lo_m, r.h_hi_m)), float(rng.uniform(r.F_lo_n, r.F_hi_n))
+
+
+def update(r: Ranges, a: Attempt, rule: ResampleRule) -> Ranges:
+    """The ranges for the next attempt after ``a`` (unchanged after a success)."""
+    o = a.outcome
+    if o == Outcome.MISSED_CONTACT:
+        hi = a.height_m - rule.step_m
+        lo = min(r.h_lo_m, hi - rule.min_width_m)
+        if hi - r.h_lo_m < rule.min_width_m:
+            lo = hi - rule.shift_m
+        return replace(r, h_lo_m=lo, h_hi_m=hi)
+    if o == Outcome.ENTRY_BLOCKAGE:
+        if a.insertion_travel_m < rule.blocked_travel_m:
+            lo = a.height_m + rule.step_m
+            hi = max(r.h_hi_m, lo + rule.min_width_m)
+            if r.h_hi_m - lo < rule.min_width_m:
+                hi = lo + rule.shift_m
+            return replace(r, h_lo_m=lo, h_hi_m=hi)
+        f_lo = min(a.F_push_n + rule.step_f_n, rule.F_max_n)
+        return replace(r, F_lo_n=f_lo, F_hi_n=max(r.F_hi_n, f_lo))
+    if o == Outcome.OVERFORCE:
+        f_hi = max(a.F_push_n - rule.step_f_n, r.F_lo_n)
+        return replace(r, F_hi_n=f_hi)
+    return r

@@ -1,0 +1,148 @@
+"""The clip-fixing skill's MP graph and re-sampling rule, driven by scripted events."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.errors import ConfigError
+from services.core.supervisor import (
+    DEFAULT_LIMITS,
+    MP,
+    Attempt,
+    Event,
+    Outcome,
+    Ranges,
+    ResampleRule,
+    diagnose,
+    limit_event,
+    next_mp,
+    sample,
+    update,
+)
+
+RULE = ResampleRule()
+START = Ranges(h_lo_m=-0.002, h_hi_m=0.002, F_lo_n=15.0, F_hi_n=20.0)
+MAX_ITERATIONS = 12
+MEAN_ITERATIONS_BOUND = 4.0  # the issue's "within 4 iterations per fixture on average"
+
+
+def walk(events: list[Event]) -> list[MP]:
+    mp, path = MP.APPROACH, [MP.APPROACH]
+    for e in events:
+        nxt = next_mp(mp, e)
+        if nxt is not None:
+            mp = nxt
+            path.append(mp)
+    return path
+
+
+def test_the_ideal_event_sequence_walks_approach_stretch_contact_pause_insertion_fixed_done() -> None:
+    path = walk(
+        [Event.ARRIVED, Event.STRETCHED, Event.ESTABLISHED, Event.STILL, Event.DETACHED, Event.SETTLED]
+    )
+    assert path == [MP.APPROACH, MP.STRETCH, MP.CONTACT, MP.PAUSE, MP.INSERTION, MP.FIXED, MP.DONE]
+
+
+def test_every_mp_but_retreat_exits_to_retreat_on_its_time_or_displacement_limit() -> None:
+    for mp in (MP.APPROACH, MP.STRETCH, MP.CONTACT, MP.PAUSE, MP.INSERTION, MP.FIXED):
+        assert next_mp(mp, Event.TIME_LIMIT) is MP.RETREAT
+        assert next_mp(mp, Event.DISPLACEMENT_LIMIT) is MP.RETREAT
+    assert next_mp(MP.RETREAT, Event.ARRIVED) is MP.DONE
+
+
+def test_events_that_do_not_belong_to_an_mp_do_not_move_the_skill() -> None:
+    assert next_mp(MP.CONTACT, Event.DETACHED) is None
+    assert next_mp(MP.PAUSE, Event.ESTABLISHED) is None
+    assert walk([Event.STILL, Event.DETACHED]) == [MP.APPROACH]
+
+
+def test_a_reestablishment_during_insertion_ends_the_attempt_as_overforce() -> None:
+    path = walk([Event.ARRIVED, Event.STRETCHED, Event.ESTABLISHED, Event.STILL, Event.REESTABLISHED])
+    assert path[-1] is MP.RETREAT
+
+
+def test_the_limits_fire_on_time_then_on_displacement() -> None:
+    lim = DEFAULT_LIMITS[MP.CONTACT]
+    assert limit_event(MP.CONTACT, lim.time_s / 2, lim.displacement_m / 2, DEFAULT_LIMITS) is None
+    assert limit_event(MP.CONTACT, lim.time_s + 0.001, 0.0, DEFAULT_LIMITS) is Event.TIME_LIMIT
+    assert limit_event(MP.CONTACT, 0.0, lim.displacement_m + 1e-4, DEFAULT_LIMITS) is Event.DISPLACEMENT_LIMIT
+
+
+@pytest.mark.parametrize(
+    ("zeta", "outcome"),
+    [
+        ((0, 1, 0), Outcome.SUCCESS),
+        ((0,), Outcome.MISSED_CONTACT),
+        ((0, 1), Outcome.ENTRY_BLOCKAGE),
+        ((0, 1, 0, 1), Outcome.OVERFORCE),
+        ((0, 1, 0, 1, 0), Outcome.UNEXPECTED),
+    ],
+)
+def test_zeta_is_diagnosed_as_in_the_papers_table(zeta: tuple[int, ...], outcome: Outcome) -> None:
+    assert diagnose(zeta) is outcome
+
+
+def test_a_missed_contact_moves_the_height_range_below_the_height_tried() -> None:
+    r = update(START, Attempt(0.001, 18.0, (0,)), RULE)
+    assert r.h_hi_m == pytest.approx(0.001 - RULE.step_m)
+    assert r.h_hi_m - r.h_lo_m >= RULE.min_width_m - 1e-12
+
+
+def test_a_blockage_without_travel_raises_the_height_and_one_with_travel_raises_the_force() -> None:
+    rigid = update(START, Attempt(-0.001, 18.0, (0, 1), insertion_travel_m=0.0005), RULE)
+    assert rigid.h_lo_m == pytest.approx(-0.001 + RULE.step_m) and rigid.F_lo_n == START.F_lo_n
+    yielding = update(START, Attempt(0.0, 18.0, (0, 1), insertion_travel_m=0.005), RULE)
+    assert yielding.F_lo_n == pytest.approx(18.0 + RULE.step_f_n) and yielding.h_lo_m == START.h_lo_m
+
+
+def test_an_overforce_lowers_the_force_range_and_a_success_changes_nothing() -> None:
+    assert update(START, Attempt(0.0, 19.0, (0, 1, 0, 1)), RULE).F_hi_n == pytest.approx(19.0 - RULE.step_f_n)
+    assert update(START, Attempt(0.0, 19.0, (0, 1, 0)), RULE) == START
+
+
+def test_equal_seeds_draw_equal_parameters_within_the_ranges() -> None:
+    a = [sample(START, np.random.default_rng(3)) for _ in range(2)]
+    assert a[0] == a[1]
+    h, f = sample(START, np.random.default_rng(4))
+    assert START.h_lo_m <= h <= START.h_hi_m and START.F_lo_n <= f <= START.F_hi_n
+
+
+def test_bad_ranges_and_rules_are_refused_naming_the_value() -> None:
+    with pytest.raises(ConfigError, match="h_lo_m"):
+        Ranges(0.01, 0.0, 10.0, 20.0)
+    with pytest.raises(ConfigError, match="F_lo_n"):
+        Ranges(0.0, 0.01, 0.0, 20.0)
+    with pytest.raises(ConfigError, match="step_m"):
+        ResampleRule(step_m=-1.0)
+
+
+def scripted_clip(dz_m: float, h_m: float, f_n: float) -> Attempt:
+    """A clip like the catalogue's: inserts for a height within [dz - 2, dz + 5] mm
+    and a push above its 10 N snap force; higher the cable passes over, lower the
+    base blocks it."""
+    rel = h_m - dz_m
+    if rel > 0.006:
+        return Attempt(h_m, f_n, (0,))
+    if rel < -0.002:
+        return Attempt(h_m, f_n, (0, 1), insertion_travel_m=0.0005)
+    if f_n < 10.0:
+        return Attempt(h_m, f_n, (0, 1), insertion_travel_m=0.004)
+    return Attempt(h_m, f_n, (0, 1, 0))
+
+
+def test_the_rule_finds_every_offset_within_ten_millimetres_within_4_iterations_on_average() -> None:
+    rng = np.random.default_rng(7)
+    counts = []
+    for dz in np.linspace(-0.010, 0.010, 21):
+        r = START
+        for it in range(1, MAX_ITERATIONS + 1):
+            h, f = sample(r, rng)
+            a = scripted_clip(float(dz), h, f)
+            if a.outcome is Outcome.SUCCESS:
+                counts.append(it)
+                break
+            r = update(r, a, RULE)
+        else:
+            pytest.fail(f"dz={dz * 1e3:+.0f} mm not found in {MAX_ITERATIONS} iterations")
+    assert np.mean(counts) <= MEAN_ITERATIONS_BOUND, counts
