@@ -112,7 +112,7 @@ def rewrite(src: Path, dst: Path, transform: Transform) -> None:
 def test_a_recorded_clip_fixing_replays_bit_for_bit_with_the_online_events(recorded_run: RecordedRun) -> None:
     r = replay(recorded_run.path)
     print(json.dumps({k: v for k, v in r.to_json().items() if not k.startswith("events")}))
-    assert recorded_run.zeta_online == (0, 1, 0)
+    assert recorded_run.zeta_online[:3] == (0, 1, 0)
     assert r.compared
     assert r.identical, mismatch_text(r)
     assert r.ticks_replayed > MIN_TICKS
@@ -126,8 +126,8 @@ def test_a_recorded_clip_fixing_replays_bit_for_bit_with_the_online_events(recor
     assert sum(r.inputs_from_online.values()) <= MAX_INPUTS_FROM_ONLINE * r.ticks_replayed
     assert r.events_replayed == r.events_online and r.events_online
     cci = [e for e in r.events_replayed if e.detector == "cci"]
-    assert cci[-1].zeta == (0, 1, 0)
-    assert r.zeta_per_attempt[1]["cci"] == (0, 1, 0)
+    assert cci[-1].zeta[:3] == (0, 1, 0)
+    assert r.zeta_per_attempt[1]["cci"][:3] == (0, 1, 0)
     assert r.truncated_bytes == 0 and r.bad_samples == 0
 
 

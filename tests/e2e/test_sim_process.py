@@ -182,6 +182,13 @@ def test_a_commander_that_dies_makes_the_arms_stop_pushing_and_hold(sim_factory,
         )
 
     wait_for(held, HOLD_BOUND_S + MESSAGE_TIMEOUT_S, "both arms to hold")
+
+    def both_reported() -> bool:
+        with c.lock:
+            return {s.arm for s in c.status if s.code == "commander_lost"} == {"left", "right"}
+
+    # The status topic is reliable but not express: it may land after the state.
+    wait_for(both_reported, MESSAGE_TIMEOUT_S, "the commander_lost status of both arms")
     with c.lock:
         first_hold = min(s.wall_ns for s in c.states if s.mp_id == 0 and s.wall_ns > t_kill)
         lost = [s for s in c.status if s.code == "commander_lost"]
