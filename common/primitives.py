@@ -8,6 +8,7 @@ hand holds the cable end at object x = -half_span, the right at +half_span.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Final
 
@@ -23,6 +24,7 @@ ARMS: Final = ("left", "right")
 K_X_N_M: Final = 3000.0
 K_Z_N_M: Final = 2000.0
 K_HOLD_N_M: Final = 2000.0
+RETREAT_SPEED_M_S: Final = 0.05
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,8 @@ def set_points(
     commander: str,
     mp_id: int,
     hold_y_m: dict[str, float] | None = None,
+    from_m: dict[str, tuple[float, float, float]] | None = None,
+    speed_m_s: float = RETREAT_SPEED_M_S,
 ) -> list[MPCommand]:
     """The two arms' set-points of primitive ``mp`` at ``frame``.
 
@@ -100,6 +104,10 @@ def set_points(
         mp_id: id echoed back in ArmState.mp_id.
         hold_y_m: per arm, the hand's current object-frame y; required by
             "fixed" (the hold point), optional elsewhere.
+        from_m: per arm, the hand's current object-frame position; with it,
+            "retreat" moves the set-point from there towards the approach pose
+            at ``speed_m_s`` (the sim integrates it) instead of jumping.
+        speed_m_s: the retreat's set-point speed [m/s].
     """
     out = []
     for arm in ARMS:
@@ -108,6 +116,21 @@ def set_points(
         y = -p.approach_m
         stretch = sx * p.f_stretch_n
         kw: dict[str, object] = {}
+        if mp == "retreat" and from_m is not None:
+            # Back along -y first at the current height; the supervisor then
+            # sends "approach" to change height in front of the clip.
+            sx_, sy_, sz_ = from_m[arm]
+            dy = y - sy_
+            v = (0.0, math.copysign(speed_m_s, dy) if abs(dy) > 1e-4 else 0.0, 0.0)
+            x, y = sx_, sy_
+            kw = dict(stiffness_n_m=(K_HOLD_N_M, K_HOLD_N_M, K_Z_N_M), velocity_m_s=v)
+            out.append(
+                mp_command(
+                    arm=arm, commander=commander, mp_id=mp_id, mp_name=mp, frame_pos_m=frame.pos_m,
+                    frame_quat_wxyz=frame.quat_wxyz, target_pos_m=(x, y, sz_), **kw,  # type: ignore[arg-type]
+                )
+            )  # fmt: skip
+            continue
         if mp in ("approach", "retreat"):
             kw = dict(stiffness_n_m=(K_HOLD_N_M, K_HOLD_N_M, K_Z_N_M))
         elif mp == "stretch":

@@ -57,6 +57,7 @@ class EstimatorNode:
         self.bus = bus
         self.rt_priority = rt_priority
         self._rt_threads: set[int] = set()
+        self._closing = False
         self.keys = keys
         self.core = ContactEstimator(config)
         self.ticks = TickAssembler()
@@ -91,11 +92,15 @@ class EstimatorNode:
     def _on_state(self, msg: ArmState) -> None:
         self._realtime_thread()
         with self.lock:
+            if self._closing:
+                return
             for tick in self.ticks.add_state(msg):
                 self._process(tick)
 
     def _on_context(self, msg: MPContext) -> None:
         with self.lock:
+            if self._closing:
+                return
             for tick in self.ticks.add_context(msg):
                 self._process(tick)
 
@@ -142,6 +147,9 @@ class EstimatorNode:
         return msg
 
     def close(self) -> None:
+        # A callback still in flight must not publish on a closing bus.
+        with self.lock:
+            self._closing = True
         for s in self._subs:
             s.undeclare()
 

@@ -19,13 +19,15 @@ failed attempt the ranges move by the anomaly:
 - missed contact: the opening is below the height tried: the height range's
   top moves to ``h - step``; if that leaves less than ``min_width`` the range
   is shifted down by ``shift``;
-- entry blockage, height at fault — the hands barely moved during the
-  insertion (``insertion_travel_m < blocked_travel_m``: a rigid base, not a
-  yielding clip, stopped the cable): the bottom moves to ``h + step`` (shifted
-  up likewise);
-- entry blockage, force at fault — the hands travelled (the clip yielded but
-  did not let the cable through): the force range's bottom moves to
-  ``F + step_f``, clipped to ``F_max``;
+- entry blockage: the force record tells which was at fault. Pressed against
+  the base below the opening, the cable loads the hands vertically as well:
+  ``|f_z / f_c|`` at the end of the insertion was 0.014-0.043 on the catalogue's
+  clips, against 0.003-0.008 when the push was merely too weak for the
+  fingers (measured in this cell; the hands' travel tells nothing, the bowed
+  cable lets them travel either way). At or above ``base_vertical_ratio``
+  the height was too low: the height range's bottom moves to ``h + step``
+  (shifted up like a miss shifts down); below it the force range's bottom
+  moves to ``F + step_f``, clipped to ``F_max``;
 - overforce: the force range's top moves to ``F - step_f``.
 """
 
@@ -161,10 +163,10 @@ class ResampleRule:
     min_width_m: float = 0.002
     step_f_n: float = 2.0
     F_max_n: float = 30.0
-    blocked_travel_m: float = 0.002
+    base_vertical_ratio: float = 0.011
 
     def __post_init__(self) -> None:
-        for name in ("step_m", "shift_m", "min_width_m", "step_f_n", "F_max_n", "blocked_travel_m"):
+        for name in ("step_m", "shift_m", "min_width_m", "step_f_n", "F_max_n", "base_vertical_ratio"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ConfigError(name, v, "must be finite and > 0")
@@ -178,6 +180,7 @@ class Attempt:
     F_push_n: float
     zeta: tuple[int, ...]
     insertion_travel_m: float = 0.0  # hands' travel along y during the insertion MP
+    vertical_ratio: float = 0.0  # |f_z / f_c| of the arms' estimate at the end of the insertion
 
     @property
     def outcome(self) -> Outcome:
@@ -199,7 +202,7 @@ def update(r: Ranges, a: Attempt, rule: ResampleRule) -> Ranges:
             lo = hi - rule.shift_m
         return replace(r, h_lo_m=lo, h_hi_m=hi)
     if o == Outcome.ENTRY_BLOCKAGE:
-        if a.insertion_travel_m < rule.blocked_travel_m:
+        if abs(a.vertical_ratio) >= rule.base_vertical_ratio:
             lo = a.height_m + rule.step_m
             hi = max(r.h_hi_m, lo + rule.min_width_m)
             if r.h_hi_m - lo < rule.min_width_m:

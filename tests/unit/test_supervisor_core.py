@@ -89,11 +89,13 @@ def test_a_missed_contact_moves_the_height_range_below_the_height_tried() -> Non
     assert r.h_hi_m - r.h_lo_m >= RULE.min_width_m - 1e-12
 
 
-def test_a_blockage_without_travel_raises_the_height_and_one_with_travel_raises_the_force() -> None:
-    rigid = update(START, Attempt(-0.001, 18.0, (0, 1), insertion_travel_m=0.0005), RULE)
-    assert rigid.h_lo_m == pytest.approx(-0.001 + RULE.step_m) and rigid.F_lo_n == START.F_lo_n
-    yielding = update(START, Attempt(0.0, 18.0, (0, 1), insertion_travel_m=0.005), RULE)
-    assert yielding.F_lo_n == pytest.approx(18.0 + RULE.step_f_n) and yielding.h_lo_m == START.h_lo_m
+def test_a_blockage_that_loaded_the_hands_vertically_raises_the_height_otherwise_the_force() -> None:
+    base = update(START, Attempt(-0.001, 18.0, (0, 1), vertical_ratio=-0.03), RULE)
+    assert base.h_lo_m == pytest.approx(-0.001 + RULE.step_m) and base.F_lo_n == START.F_lo_n
+    also_base = update(START, Attempt(-0.001, 18.0, (0, 1), vertical_ratio=+0.04), RULE)
+    assert also_base.h_lo_m == pytest.approx(-0.001 + RULE.step_m)
+    weak = update(START, Attempt(0.0, 18.0, (0, 1), vertical_ratio=0.005), RULE)
+    assert weak.F_lo_n == pytest.approx(18.0 + RULE.step_f_n) and weak.h_lo_m == START.h_lo_m
 
 
 def test_an_overforce_lowers_the_force_range_and_a_success_changes_nothing() -> None:
@@ -125,9 +127,9 @@ def scripted_clip(dz_m: float, h_m: float, f_n: float) -> Attempt:
     if rel > 0.006:
         return Attempt(h_m, f_n, (0,))
     if rel < -0.002:
-        return Attempt(h_m, f_n, (0, 1), insertion_travel_m=0.0005)
+        return Attempt(h_m, f_n, (0, 1), vertical_ratio=-0.03)
     if f_n < 10.0:
-        return Attempt(h_m, f_n, (0, 1), insertion_travel_m=0.004)
+        return Attempt(h_m, f_n, (0, 1), vertical_ratio=0.005)
     return Attempt(h_m, f_n, (0, 1, 0))
 
 

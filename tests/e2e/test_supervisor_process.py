@@ -1,0 +1,65 @@
+"""The supervisor as its own process: clip fixing with self-adjustment against sim + estimator."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from services.processes import python_module, spawn
+from tests.e2e.conftest import wait_for
+
+pytestmark = pytest.mark.e2e
+
+MAX_ITERATIONS = 8
+RUN_TIMEOUT_S = 240.0
+
+
+@pytest.mark.parametrize(
+    ("fixture", "first_anomaly"),
+    [("P2", (0, 1)), ("P1", (0,))],  # C1 at dz = +3 mm: blocked; U1 at dz = -10 mm: missed
+)
+def test_the_supervisor_corrects_the_unseen_offset_until_zeta_is_0_1_0(
+    sim_factory, bus_to, fixture: str, first_anomaly: tuple[int, ...]
+) -> None:
+    cell = sim_factory("--start-fixture", fixture, "--clock", "free")
+    bus = bus_to(cell)
+    est = spawn(
+        "estimator",
+        python_module("services.estimator", "--connect", cell.endpoint, "--cell", cell.keys.cell),
+        echo=None,
+    )
+    try:
+        assert bus.wait_alive(cell.keys.alive("estimator", "estimator"), 60.0)
+        sup = spawn(
+            "supervisor",
+            python_module(
+                "services.supervisor",
+                "run",
+                "--fixture",
+                fixture,
+                "--json",
+                "--connect",
+                cell.endpoint,
+                "--cell",
+                cell.keys.cell,
+                "--max-iterations",
+                str(MAX_ITERATIONS),
+                "--log-level",
+                "WARNING",
+            ),  # fmt: skip
+            echo=None,
+        )
+        wait_for(lambda: not sup.alive(), RUN_TIMEOUT_S, "the supervisor to finish")
+        code = sup.stop()
+    finally:
+        est.stop()
+    text = "\n".join(sup.lines)
+    result = json.loads(text[text.index("{") :])
+    assert code == 0, text
+    assert result["outcome"] == "success"
+    attempts = result["attempts"]
+    assert attempts[-1]["zeta"][:3] == [0, 1, 0]
+    # The design height is wrong by the unseen offset: the first try shows the paper's anomaly.
+    assert tuple(attempts[0]["zeta"]) == first_anomaly
+    assert len(attempts) <= MAX_ITERATIONS
