@@ -15,6 +15,7 @@ from typing import Final
 import numpy as np
 
 from common.errors import ConfigError
+from common.frames import quat_to_mat
 from common.messages import MPCommand
 from common.profiles import PROFILES
 from common.setpoints import mp_command
@@ -175,12 +176,5 @@ def set_points(
 
 def object_coords(frame: FixtureFrame, point_world: np.ndarray) -> np.ndarray:
     """A world point (3,) in the fixture's object frame."""
-    w, x, y, z = frame.quat_wxyz
-    rot = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    rot = quat_to_mat(frame.quat_wxyz)
     return rot.T @ (np.asarray(point_world, dtype=float) - np.asarray(frame.pos_m))

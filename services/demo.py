@@ -29,6 +29,7 @@ import numpy as np
 
 from common.bus import BusConfig, ZenohBus, add_bus_arguments
 from common.errors import ClipFixError
+from common.frames import quat_to_mat
 from common.keys import Keys
 from common.messages import ArmState, ClipTruth, ContactEvent, MPContext, SimStatus
 from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
@@ -74,9 +75,7 @@ class Observer:
     def measured_fc(self) -> float:
         """f_c along the insertion axis: both arms' O_F_ext_hat_K, summed [N]."""
         with self.lock:
-            states = list(self.states.values())
-        y = _axis(self.frame, 1)
-        return float(sum(y @ s.O_F_ext_hat_K[:3] for s in states))
+            return self._meas_unlocked()
 
     def sim_time(self) -> float:
         with self.lock:
@@ -143,15 +142,7 @@ class Observer:
 
 
 def _axis(frame: FixtureFrame, i: int) -> np.ndarray:
-    w, x, y, z = frame.quat_wxyz
-    rot = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-    return rot[:, i]
+    return quat_to_mat(frame.quat_wxyz)[:, i]
 
 
 def wait_sim_time(obs: Observer, seconds: float, timeout_s: float = 60.0) -> None:

@@ -182,7 +182,6 @@ class SimServer:
             alive = set(self._alive)
         for name, t_ns in lost:
             for arm in self._arms_of(name):
-                self.runner.hold(arm)
                 latency = (time.monotonic_ns() - t_ns) * 1e-9
                 self.hold_latency_s.append(latency)
                 self._hold(

@@ -20,12 +20,14 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from common.bus import BusConfig, ZenohBus, add_bus_arguments
 from common.errors import ClipFixError
+from common.frames import insertion_axis
 from common.keys import Keys
 from common.messages import ArmState, ContactEvent, MPContext
 from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
@@ -85,8 +87,7 @@ class Link:
 
     def vertical_and_insertion(self, frame: FixtureFrame) -> tuple[float, float]:
         """Both arms' O_F_ext_hat_K summed: (f_z world, f_c along the insertion axis)."""
-        w, x, y, z = frame.quat_wxyz
-        ay = (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x))
+        ay = insertion_axis(frame.quat_wxyz)
         with self.lock:
             fz = sum(float(s.O_F_ext_hat_K[2]) for s in self.states.values())
             fc = sum(float(np.dot(ay, s.O_F_ext_hat_K[:3])) for s in self.states.values())
@@ -178,7 +179,7 @@ class FixtureRunner:
             self._cmd[c.arm].put(c)
         logger.info("attempt %d: %s (h=%+.1f mm, F=%.1f N)", attempt, mp, p.height_m * 1e3, p.F_push_n)
 
-    def _until(self, done, sim_s: float) -> bool:  # type: ignore[no-untyped-def]
+    def _until(self, done: Callable[[], bool], sim_s: float) -> bool:
         end = self.link.sim_time() + sim_s
         deadline = time.monotonic() + sim_s * 20 + 30
         while self.link.sim_time() < end:

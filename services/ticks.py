@@ -21,6 +21,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from dataclasses import dataclass
 
+from common.frames import insertion_axis
 from common.messages import ArmState, MPContext
 from services.core.estimator import Phase
 
@@ -41,12 +42,6 @@ class Tick:
     attempt: int
     fixture: str
     source_wall_ns: int  # the later of the two samples' publish times
-
-
-def insertion_axis(quat_wxyz: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    """World direction of the object frame's y axis (second rotation column)."""
-    w, x, y, z = quat_wxyz
-    return (2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x))
 
 
 @dataclass
@@ -94,7 +89,7 @@ class TickAssembler:
             Phase.of_mp(ctx.mp_name),
             ctx.attempt,
             ctx.fixture,
-            insertion_axis((float(q[0]), float(q[1]), float(q[2]), float(q[3]))),
+            insertion_axis(q),
         )
         self._contexts.move_to_end(ctx.mp_id)
         while len(self._contexts) > CONTEXTS_KEPT:

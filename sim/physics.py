@@ -375,13 +375,6 @@ class Cell:
         s = self.arms[arm].site
         return self.data.site_xpos[s].copy(), self.data.site_xmat[s].reshape(3, 3).copy()
 
-    def jacobian(self, arm: str) -> np.ndarray:
-        """(6, 7) TCP Jacobian [linear; angular], world frame."""
-        a = self.arms[arm]
-        jac = self._jac[arm]
-        mujoco.mj_jacSite(self.model, self.data, jac[:3], jac[3:], a.site)
-        return jac[:, a.dof].copy()
-
     def kinematics(self, arm: str) -> ArmKinematics:
         """The arm's kinematics at the current state (cached until the next step)."""
         cached = self._kin.get(arm)

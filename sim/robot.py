@@ -8,11 +8,11 @@ the set-point into joint torques with the impedance law of ``sim.impedance``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from common.frames import quat_to_mat
 from common.messages import MPCommand
 from common.profiles import PROFILES, profile_fraction
 from sim.impedance import ImpedanceSetpoint, joint_torques, task_wrench
@@ -46,18 +46,6 @@ class Rejection:
 
     field: str
     reason: str
-
-
-def quat_to_mat(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix (3, 3) of a unit quaternion [w, x, y, z]."""
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def check_command(cmd: MPCommand, base_pos_m: np.ndarray) -> list[Rejection]:
@@ -212,7 +200,3 @@ class ArmController:
     def ff_wrench_world(self) -> np.ndarray:
         """The feed-forward wrench (6,) applied at the last tick, world frame."""
         return self._ff_world.copy()
-
-
-def finite_or_none(x: float) -> float | None:
-    return x if math.isfinite(x) else None

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-CORES = ["services.core.estimator", "common.profiles", "sim.impedance"]
+CORES = ["services.core.estimator", "common.profiles", "common.frames", "sim.impedance"]
 FORBIDDEN = ["zenoh", "msgpack", "mujoco"]
 
 
