@@ -13,6 +13,7 @@ from common.keys import Keys
 from services.processes import Child, free_port, python_module, spawn
 
 PROCESS_START_TIMEOUT_S = 60.0
+POLL_S = 0.005  # how often a wait re-checks its condition [s]
 
 
 @dataclass
@@ -30,7 +31,7 @@ def wait_for(predicate: Callable[[], bool], timeout_s: float, what: str) -> None
     while not predicate():
         if time.monotonic() > deadline:
             pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.005)
+        time.sleep(POLL_S)
 
 
 def start_sim(*args: str, cell: str = "e2e") -> Cell:

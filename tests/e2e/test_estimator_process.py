@@ -27,6 +27,7 @@ PAUSE_S = 0.3
 # The bound: detachment reported within this of the true snap-in [s].
 DETACH_AFTER_SNAP_S = 0.050
 MESSAGE_TIMEOUT_S = 30.0
+SIM_POLL_S = 0.001  # how often the scripted supervisor re-reads sim time [s]
 
 
 @dataclass
@@ -113,7 +114,7 @@ class Supervisor:
         while self.sim_time_s() < end and time.monotonic() < deadline:
             if predicate():
                 return True
-            time.sleep(0.001)
+            time.sleep(SIM_POLL_S)
         return bool(predicate())
 
     def clip_fixing(self, p: SkillParams) -> tuple[int, ...]:

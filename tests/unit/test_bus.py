@@ -58,13 +58,16 @@ def status(code: str) -> SimStatus:
     return SimStatus(stamp_ns=0, seq=0, level="info", code=code, arm="", field="", message="")
 
 
+POLL_S = 0.002  # how often a wait re-checks its condition [s]
+
+
 def wait_until(predicate: Callable[[], object], timeout_s: float = WAIT_S) -> bool:
     """Poll ``predicate`` until it is truthy or ``timeout_s`` passes."""
     deadline = time.monotonic() + timeout_s
     while not predicate():
         if time.monotonic() > deadline:
             return False
-        time.sleep(0.002)
+        time.sleep(POLL_S)
     return True
 
 
