@@ -47,6 +47,7 @@ class Recorder:
         self.max_queue = max_queue
         self.written: collections.Counter[str] = collections.Counter()
         self.dropped: collections.Counter[str] = collections.Counter()
+        self.after_close = 0  # samples that arrived after close(), not part of the recording
         self._lock = threading.Lock()
         self._queue: list[tuple[int, str, bytes]] = []
         self._closed = False
@@ -55,7 +56,11 @@ class Recorder:
         """Bus thread: queue one sample (or count it as dropped); never blocks for long."""
         recv_ns = time.monotonic_ns()
         with self._lock:
-            if self._closed or len(self._queue) >= self.max_queue:
+            if self._closed:
+                # A callback still in flight while the subscription goes: the
+                # recording has ended, nothing was lost from it.
+                self.after_close += 1
+            elif len(self._queue) >= self.max_queue:
                 self.dropped[key] += 1
             else:
                 self._queue.append((recv_ns, key, payload))
@@ -71,14 +76,17 @@ class Recorder:
         return len(batch)
 
     def close(self) -> int:
-        """Write what is queued and refuse (count as dropped) anything later."""
+        """Write what is queued; anything later is refused (counted in ``after_close``)."""
         with self._lock:
             self._closed = True
         return self.drain()
 
     def summary(self) -> str:
         """Samples written and dropped per key, one key per line."""
-        lines = [f"{sum(self.written.values())} samples written, {sum(self.dropped.values())} dropped"]
+        lines = [
+            f"{sum(self.written.values())} samples written, {sum(self.dropped.values())} dropped, "
+            f"{self.after_close} after the end"
+        ]
         for key in sorted(self.written.keys() | self.dropped.keys()):
             dropped = self.dropped[key]
             lines.append(f"  {key}: {self.written[key]}" + (f" ({dropped} DROPPED)" if dropped else ""))

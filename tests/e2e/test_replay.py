@@ -372,7 +372,8 @@ def test_the_recorder_counts_what_it_drops_when_its_queue_is_full(tmp_path: Path
         assert recorder.close() == 1
         recorder.on_sample(KEYS.sim_status(), b"after close")
     assert recorder.written[KEYS.sim_status()] == 4
-    assert recorder.dropped[KEYS.sim_status()] == 3
+    assert recorder.dropped[KEYS.sim_status()] == 2  # the queue was full
+    assert recorder.after_close == 1  # the recording had ended
     assert "DROPPED" in recorder.summary()
     payloads = [rec.payload for rec in RecordReader(tmp_path / "r.cfxrec")]
     assert payloads == [b"\x00", b"\x01", b"\x02", b"after the drain"]
