@@ -6,11 +6,12 @@ Layout (``<cell>`` isolates one robot cell, so two cells can share a network)::
     clipfix/<cell>/arm/<arm>/command        MPCommand, supervisor -> sim
     clipfix/<cell>/arm/<arm>/gripper        GripperCommand, supervisor -> sim
     clipfix/<cell>/sim/truth                ClipTruth (evaluation only)
+    clipfix/<cell>/sim/shape                CableShape, the true cable (vision's input)
     clipfix/<cell>/sim/status               SimStatus
     clipfix/<cell>/estimator/{indicators,events,status}
     clipfix/<cell>/supervisor/{context,status}
     clipfix/<cell>/supervisor/query/<name>  queryables, e.g. "status", "abort"
-    clipfix/<cell>/vision/shape
+    clipfix/<cell>/vision/shape             CableShape, noisy and late (30 Hz)
     clipfix/<cell>/alive/<role>/<name>      liveliness tokens only
 
 No other module spells a key; build a :class:`Keys` and ask it.
@@ -80,6 +81,10 @@ class Keys:
     def sim_truth(self) -> str:
         """ClipTruth ground truth (evaluation only)."""
         return self._key("sim", "truth")
+
+    def sim_shape(self) -> str:
+        """CableShape: the true cable points, the vision stub's input."""
+        return self._key("sim", "shape")
 
     def sim_status(self) -> str:
         """SimStatus reports."""

@@ -641,3 +641,51 @@ class EstimatorStatus(Message):
     unmatched: int  # ticks for which only one arm's sample arrived
     core_p99_us: float  # core cost per sample over the last status period, 99th percentile [us]
     message: str  # human-readable summary
+
+
+# --------------------------------------------------------------------------- shape and supervision
+
+SHAPE_SOURCES = ("sim", "vision")  # CableShape.source: ground truth, or the vision stub's estimate
+SUPERVISOR_STATES = ("starting", "tracking", "fixing", "done", "failed", "aborted")
+SUPERVISOR_MODES = ("estimation", "baseline")  # with the contact estimator, or the paper's prior skill
+
+
+@message("cable_shape")
+class CableShape(Message):
+    """The cable as an ordered list of points, from its free tail to the master's end."""
+
+    stamp_ns: int  # sim time the shape was observed at [ns]
+    seq: int  # per-sender sequence number
+    source: str = scalar(choices=SHAPE_SOURCES)  # "sim" (truth) or "vision" (noisy, late)
+    points_m: FloatArray = array(-1)  # (N * 3,) x, y, z of each point, world [m]
+    noise_m: float  # standard deviation of the noise added per coordinate [m]
+    wall_ns: int  # time.monotonic_ns() at publish [ns]
+
+    def check(self) -> None:
+        if len(self.points_m) % 3 or len(self.points_m) < 6:
+            raise self.invalid("points_m", f"expected x, y, z of 2 or more points, got {len(self.points_m)} values")
+
+    @property
+    def points(self) -> FloatArray:
+        """(N, 3) view of ``points_m``."""
+        return self.points_m.reshape(-1, 3)
+
+
+@message("supervisor_status")
+class SupervisorStatus(Message):
+    """Where the supervisor is on its route: published on every change, and on request."""
+
+    stamp_ns: int  # sim time [ns]
+    seq: int  # per-supervisor sequence number
+    state: str = scalar(choices=SUPERVISOR_STATES)  # what it is doing
+    mode: str = scalar(choices=SUPERVISOR_MODES)  # with estimation, or the baseline skill
+    fixture: str  # fixture at work ("" before the first)
+    fixture_index: int  # 0-based position of that fixture on the route
+    fixtures_total: int  # fixtures on the route
+    mp: str  # primitive in force, e.g. "insertion"
+    iteration: int  # clip-fixing iteration at this fixture (1-based; 0 while tracking)
+    zeta: FloatArray = array(-1)  # contact-state sequence of this iteration so far
+    height_m: float  # sampled hand height x_h^z of this iteration [m]
+    F_push_n: float  # sampled final insertion push of this iteration [N]
+    message: str  # human-readable detail, e.g. the last fixture's outcome
+    wall_ns: int  # time.monotonic_ns() at publish [ns]
