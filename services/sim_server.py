@@ -2,7 +2,8 @@
 
 It runs the arms' own 1 kHz loop (``sim.runner.CellRunner``), takes MP
 set-points and gripper commands from the bus, publishes each arm's state and
-the clips' ground truth every tick, and enforces the cell's safety rules:
+the clips' ground truth every tick and the cable's true shape at ``shape_hz``
+of sim time (the vision stub's input), and enforces the cell's safety rules:
 refused commands are reported on the status key and leave the last valid
 set-point in force; an arm whose commander's liveliness token disappears stops
 pushing and holds.
@@ -26,9 +27,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from common.bus import DEFAULT_ENDPOINT, Bus, BusConfig, Shutdown, ZenohBus, add_bus_arguments
-from common.errors import ClipFixError
+from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
-from common.messages import ArmState, ClipTruth, GripperCommand, MPCommand, SimStatus
+from common.messages import ArmState, CableShape, ClipTruth, GripperCommand, MPCommand, SimStatus
 from sim.physics import Cell
 from sim.runner import ArmSnapshot, CellRunner
 from sim.scene import load_scene
@@ -54,6 +55,23 @@ PR_SET_TIMERSLACK = 29
 # estimator's latency tail 4-10x (p99 2.6 -> 10-25 ms). 20 (below the kernel's
 # own threads at 50) when the sim runs alone.
 RT_PRIORITY = 0
+# Rate of the true cable shape in sim time [Hz]: twice the vision stub's 30 Hz,
+# so what it shows is at most one shape period (17 ms) older than its latency.
+SHAPE_HZ = 60.0
+SHAPE_HZ_MAX = 1000.0
+
+
+def shape_every_ticks(shape_hz: float, control_period_s: float) -> int:
+    """Ticks between two true-shape publications; 0 when ``shape_hz`` is 0 (off).
+
+    Raises:
+        ConfigError: ``shape_hz`` is not within [0, 1000] Hz.
+    """
+    if not 0.0 <= shape_hz <= SHAPE_HZ_MAX:  # also refuses NaN
+        raise ConfigError("shape_hz", shape_hz, f"must be within [0, {SHAPE_HZ_MAX:g}] Hz (0: off)")
+    if shape_hz == 0.0:
+        return 0
+    return max(1, round(1.0 / (shape_hz * control_period_s)))
 
 
 def make_realtime(priority: int) -> list[str]:
@@ -114,6 +132,11 @@ class SimServer:
         keys: the cell's key expressions.
         realtime: pace ticks at the control period (else run free).
         publish_truth: also publish the clips' ground truth every tick.
+        rt_priority: SCHED_FIFO priority of the loop, 0 for none.
+        shape_hz: rate of the true cable shape in sim time [Hz]; 0: not published.
+
+    Raises:
+        ConfigError: ``shape_hz`` is out of range (see :func:`shape_every_ticks`).
     """
 
     def __init__(
@@ -125,7 +148,9 @@ class SimServer:
         realtime: bool = True,
         publish_truth: bool = True,
         rt_priority: int = 0,
+        shape_hz: float = SHAPE_HZ,
     ) -> None:
+        self._shape_every = shape_every_ticks(shape_hz, runner.cell.scene.control_period_s)
         self.runner = runner
         self.bus = bus
         self.keys = keys
@@ -135,6 +160,8 @@ class SimServer:
         self.arms = tuple(runner.controllers)
         self._pub_state = {a: bus.publisher(keys.arm_state(a), express=True) for a in self.arms}
         self._pub_truth = bus.publisher(keys.sim_truth(), express=True)
+        # Latest-value topic: batched (not express) and droppable, as a camera frame is.
+        self._pub_shape = bus.publisher(keys.sim_shape()) if self._shape_every else None
         self._pub_status = bus.publisher(keys.sim_status(), drop=False)
         # Typed inboxes: a payload of another kind is counted as a bad sample
         # and skipped by the bus, like any payload that fails to decode.
@@ -292,6 +319,17 @@ class SimServer:
                     force_n=t.force_n,
                 )
             )
+        if self._pub_shape is not None and seq % self._shape_every == 0:
+            self._pub_shape.put(
+                CableShape.from_arrays(
+                    stamp_ns=stamp,
+                    seq=seq // self._shape_every,
+                    source="sim",
+                    points_m=self.runner.cell.cable_points().reshape(-1),
+                    noise_m=0.0,
+                    wall_ns=time.monotonic_ns(),
+                )
+            )
 
     # ------------------------------------------------------------------ loop
     def run(self, shutdown: Shutdown | None = None, duration_s: float | None = None) -> TickStats:
@@ -379,6 +417,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration-s", type=float, default=None, help="stop after this much simulated time")
     p.add_argument("--no-truth", action="store_true", help="do not publish the clips' ground truth")
     p.add_argument(
+        "--shape-hz",
+        type=float,
+        default=SHAPE_HZ,
+        help=f"rate of the true cable shape in sim time, 0 for none (default {SHAPE_HZ:g} Hz)",
+    )
+    p.add_argument(
         "--rt-priority",
         type=int,
         default=RT_PRIORITY,
@@ -400,11 +444,12 @@ def main(argv: list[str] | None = None) -> int:
             scene = replace(scene, cable=replace(scene.cable, start_fixture=args.start_fixture))
         keys = Keys(args.cell)
         config = BusConfig.from_args(args)
+        shape_every_ticks(args.shape_hz, scene.control_period_s)  # refuse a bad rate before starting
     except ClipFixError as exc:
         print(f"clipfix-sim: {exc}", file=sys.stderr)
         return 2
     logger.info("scene %s: %s", scene.name, scene)
-    logger.info("bus %s, cell %s, clock %s", config, args.cell, args.clock)
+    logger.info("bus %s, cell %s, clock %s, shape %g Hz", config, args.cell, args.clock, args.shape_hz)
     cell = Cell(scene, seed=args.seed)
     runner = CellRunner(cell)
     with Shutdown() as shutdown, ZenohBus(config) as bus:
@@ -415,6 +460,7 @@ def main(argv: list[str] | None = None) -> int:
             realtime=args.clock == "realtime",
             publish_truth=not args.no_truth,
             rt_priority=args.rt_priority,
+            shape_hz=args.shape_hz,
         )
         bus.declare_alive(keys.alive(SIM_ROLE, "sim"))
         try:
