@@ -10,7 +10,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TextIO
 
@@ -74,6 +74,7 @@ def spawn(
     *,
     echo: TextIO | None = sys.stderr,
     keep_lines: int = 2000,
+    forward: Callable[[str], None] | None = None,
 ) -> Child:
     """Start ``argv`` in its own session; forward its output as ``[name] line``.
 
@@ -82,6 +83,9 @@ def spawn(
         argv: the command.
         echo: where forwarded lines go (None: keep them only in ``Child.lines``).
         keep_lines: how many recent lines ``Child.lines`` keeps.
+        forward: if given, called with each ``[name] line`` (on the pump thread)
+            instead of writing it to ``echo``: a console that shares the stream
+            with a progress line serializes its writes here.
     """
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     popen = subprocess.Popen(
@@ -103,7 +107,9 @@ def spawn(
             child.lines.append(line)
             if len(child.lines) > keep_lines:
                 del child.lines[: len(child.lines) - keep_lines]
-            if echo is not None:
+            if forward is not None:
+                forward(f"[{name}] {line}")
+            elif echo is not None:
                 print(f"[{name}] {line}", file=echo, flush=True)
 
     child._pump = threading.Thread(target=pump, name=f"pump-{name}", daemon=True)
