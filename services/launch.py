@@ -1,0 +1,495 @@
+"""clipfix-launch: the whole cell as separate processes on one zenoh endpoint, one route, one report.
+
+It starts the simulator (listening on the endpoint), the contact estimator, the
+vision stub and, once all of them have declared their liveliness, the
+supervisor, which runs the scene's route. While the route runs it shows where
+the supervisor is (from ``SupervisorStatus``); when the supervisor exits it
+prints the per-fixture result table (or, with ``--json``, the result) on stdout
+and stops everything. Human logs go to stderr, so ``clipfix-launch --json | jq``
+works.
+
+    clipfix-launch                          # the Table III board, with estimation
+    clipfix-launch --no-estimation          # the paper's prior skill, no estimator
+    clipfix-launch --fast --json | jq .     # free-running sim clock, JSON result
+
+Exit codes: 0 every fixture fixed; 1 a fixture failed; 2 bad arguments; 3 a
+process died before the route ended; 4 timed out (``--timeout-s``); 130
+interrupted (SIGINT or SIGTERM). In every case no child process is left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import logging
+import shutil
+import signal
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from common.bus import BusConfig, Shutdown, ZenohBus
+from common.errors import ClipFixError, ConfigError
+from common.keys import Keys
+from common.messages import SupervisorStatus
+from services.processes import STOP_TIMEOUT_S, Child, free_port, python_module, spawn, stop_all
+from sim.scene import load_scene
+
+logger = logging.getLogger("launch")
+
+EXIT_OK = 0
+EXIT_FIXTURE_FAILED = 1
+EXIT_BAD_ARGS = 2
+EXIT_CHILD_DIED = 3
+EXIT_TIMEOUT = 4
+EXIT_INTERRUPTED = 130
+
+POLL_S = 0.05  # how often the main loop checks the children and the signals [s]
+START_TIMEOUT_S = 180.0  # longest wait for every process's liveliness token [s]
+DEFAULT_TIMEOUT_S = 900.0
+LAST_LINES = 20  # log lines of a dead child shown in the report
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+# Processes that declare a liveliness token before the supervisor starts: (name, role).
+# Each declares keys.alive(role, role).
+BACKGROUND = (("sim", "sim"), ("estimator", "estimator"), ("vision", "vision"))
+_CLEAR_LINE = "\r\x1b[K"
+
+
+# --------------------------------------------------------------------------- console
+
+
+def progress_text(st: SupervisorStatus) -> str:
+    """One line saying where the supervisor is on its route."""
+    where = f"{st.fixture} ({st.fixture_index + 1}/{st.fixtures_total})" if st.fixture else "route"
+    parts = [f"{where} {st.state}"]
+    if st.iteration > 0:
+        parts.append(f"iteration {st.iteration}")
+    if st.mp:
+        parts.append(st.mp)
+    if len(st.zeta):
+        parts.append(f"ζ {[int(z) for z in st.zeta]}")
+    if st.iteration > 0:
+        parts.append(f"h {st.height_m * 1e3:+.1f} mm")
+        parts.append(f"F_push {st.F_push_n:.1f} N")
+    if st.message:
+        parts.append(st.message)
+    return " · ".join(parts)
+
+
+class Console:
+    """The stderr stream shared by child logs, the launcher's own lines and a progress line.
+
+    On a terminal the progress line is redrawn in place; it is cleared before
+    any other line is written and drawn again below it, so child logs are never
+    garbled. Writes come from pump, bus and main threads: one lock.
+    """
+
+    def __init__(self, stream: TextIO, *, tty: bool | None = None) -> None:
+        self._stream = stream
+        self.tty = stream.isatty() if tty is None else tty
+        self._lock = threading.Lock()
+        self._progress = ""  # drawn on the terminal now
+
+    def line(self, text: str) -> None:
+        """Write one whole line (a child's or the launcher's)."""
+        with self._lock:
+            if self._progress:
+                self._stream.write(_CLEAR_LINE)
+            self._stream.write(text + "\n")
+            if self._progress:
+                self._stream.write(self._progress)
+            self._stream.flush()
+
+    def redraw(self, text: str) -> None:
+        """Replace the progress line (on a terminal; elsewhere a no-op)."""
+        if not self.tty:
+            return
+        with self._lock:
+            width = max(20, shutil.get_terminal_size().columns - 1)
+            self._progress = text[:width]
+            self._stream.write(_CLEAR_LINE + self._progress)
+            self._stream.flush()
+
+    def clear_progress(self) -> None:
+        """Remove the progress line (before the report)."""
+        with self._lock:
+            if self._progress:
+                self._stream.write(_CLEAR_LINE)
+                self._stream.flush()
+                self._progress = ""
+
+
+class _ConsoleHandler(logging.Handler):
+    def __init__(self, console: Console) -> None:
+        super().__init__()
+        self._console = console
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self._console.line(self.format(record))
+        except Exception:
+            self.handleError(record)
+
+
+def _configure_logging(level: str, console: Console) -> None:
+    handler = _ConsoleHandler(console)
+    handler.setFormatter(logging.Formatter("[launch] %(message)s"))
+    root = logging.getLogger()
+    root.addHandler(handler)
+    root.setLevel(level)
+
+
+# --------------------------------------------------------------------------- the run
+
+
+@dataclass
+class Ending:
+    """How a run ended: the exit code, what went wrong, and the supervisor's result."""
+
+    code: int
+    error: str = ""
+    result: dict[str, Any] | None = None
+    culprit: str = ""  # the child whose last log lines explain the ending
+    processes: dict[str, int] = field(default_factory=dict)
+
+
+def describe_exit(code: int | None) -> str:
+    """``exit code 1`` or ``killed by SIGKILL`` (Popen gives -N for signal N)."""
+    if code is None:
+        return "still running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
+
+
+def fixtures_fixed(result: dict[str, Any]) -> bool:
+    """True if the result says the route succeeded and every fixture's outcome is success."""
+    fixtures = result.get("fixtures")
+    return (
+        result.get("success") is True
+        and isinstance(fixtures, list)
+        and bool(fixtures)
+        and all(isinstance(f, dict) and f.get("outcome") == "success" for f in fixtures)
+    )
+
+
+class Launcher:
+    """Starts the children, watches them and the supervisor's status, and stops them all.
+
+    Args:
+        args: the parsed command line.
+        endpoint: where the sim listens and everyone else connects.
+        console: where logs and progress go.
+        shutdown: set by SIGINT/SIGTERM.
+        result_path: the file the supervisor writes its result JSON to.
+    """
+
+    def __init__(
+        self,
+        args: argparse.Namespace,
+        endpoint: str,
+        console: Console,
+        shutdown: Shutdown,
+        result_path: Path,
+    ) -> None:
+        self.args = args
+        self.endpoint = endpoint
+        self.keys = Keys(args.cell)
+        self.console = console
+        self.shutdown = shutdown
+        self.result_path = result_path
+        self.children: list[Child] = []
+        self.supervisor: Child | None = None
+        self.bus: ZenohBus | None = None
+        self._alive: set[str] = set()
+        self._alive_lock = threading.Lock()
+        self._last_status: tuple[str, int, str] | None = None
+        self._deadline = time.monotonic() + args.timeout_s
+
+    # -- argv of each process
+    def _common(self) -> list[str]:
+        return ["--cell", self.args.cell, "--log-level", self.args.log_level]
+
+    def background_argv(self) -> dict[str, list[str]]:
+        """argv of every process that runs before the supervisor, by name."""
+        a = self.args
+        sim = ["--listen", self.endpoint, *self._common(), "--seed", str(a.seed)]
+        if a.scene:
+            sim += ["--scene", a.scene]
+        if a.fast:
+            sim += ["--clock", "free"]
+        argv = {"sim": python_module("services.sim_server", *sim)}
+        if not a.no_estimation:
+            argv["estimator"] = python_module(
+                "services.estimator", "--connect", self.endpoint, *self._common()
+            )
+        argv["vision"] = python_module(
+            "services.vision", "--connect", self.endpoint, *self._common(), "--seed", str(a.seed)
+        )
+        return argv
+
+    def supervisor_argv(self) -> list[str]:
+        a = self.args
+        sup = ["run", "--connect", self.endpoint, *self._common(), "--seed", str(a.seed)]
+        if a.scene:
+            sup += ["--scene", a.scene]
+        if a.no_estimation:
+            sup.append("--no-estimation")
+        sup += ["--result-file", str(self.result_path)]
+        return python_module("services.supervisor", *sup)
+
+    # -- running
+    def _start(self, name: str, argv: list[str]) -> Child:
+        child = spawn(name, argv, forward=self.console.line)
+        self.children.append(child)
+        logger.info("started %s pid %d", name, child.pid)
+        logger.debug("%s: %s", name, " ".join(argv))
+        return child
+
+    def _on_token(self, key: str, alive: bool) -> None:
+        with self._alive_lock:
+            if alive:
+                self._alive.add(key)
+            else:
+                self._alive.discard(key)
+
+    def _on_status(self, st: SupervisorStatus) -> None:
+        """Show where the supervisor is: redrawn on a terminal, else logged when it moves on."""
+        text = progress_text(st)
+        if self.console.tty:
+            self.console.redraw(text)
+            return
+        key = (st.fixture, st.iteration, st.state)  # one line each, so logs stay readable
+        if key != self._last_status:
+            self._last_status = key
+            logger.info("%s", text)
+
+    def _check(self, waiting_for: Callable[[], str]) -> Ending | None:
+        """An ending if a signal came, a child died or time ran out; else None."""
+        if self.shutdown.requested:
+            return Ending(EXIT_INTERRUPTED, "interrupted: stopping every process")
+        for c in self.children:
+            if c is not self.supervisor and not c.alive():
+                return self._died(c)
+        if time.monotonic() > self._deadline:
+            return Ending(EXIT_TIMEOUT, f"timed out after {self.args.timeout_s:g} s: {waiting_for()}")
+        return None
+
+    def _died(self, c: Child) -> Ending:
+        return Ending(
+            EXIT_CHILD_DIED,
+            f"the {c.name} (pid {c.pid}) died with {describe_exit(c.returncode)} before the route ended",
+            culprit=c.name,
+        )
+
+    def run(self) -> Ending:
+        """Start everything, run the route, and say how it ended (children still to stop)."""
+        background = self.background_argv()
+        for name, argv in background.items():
+            self._start(name, argv)
+        self.bus = ZenohBus(BusConfig(connect=(self.endpoint,)))
+        self.bus.watch_alive(self.keys.alive_all(), self._on_token)
+        needed = {self.keys.alive(role, role): name for name, role in BACKGROUND if name in background}
+        start_deadline = time.monotonic() + START_TIMEOUT_S
+
+        def missing() -> list[str]:
+            with self._alive_lock:
+                return [name for key, name in needed.items() if key not in self._alive]
+
+        def not_up() -> str:
+            return f"{', '.join(missing())} did not declare liveliness"
+
+        while missing():
+            if ending := self._check(not_up):
+                return ending
+            if time.monotonic() > start_deadline:
+                return Ending(EXIT_TIMEOUT, f"{not_up()} within {START_TIMEOUT_S:g} s")
+            self.shutdown.wait(POLL_S)
+        logger.info("%s alive on %s", ", ".join(needed.values()), self.endpoint)
+
+        self.bus.subscribe(self.keys.supervisor_status(), self._on_status, expect=SupervisorStatus)
+        sup = self.supervisor = self._start("supervisor", self.supervisor_argv())
+        while sup.alive():
+            if ending := self._check(lambda: "the supervisor is stuck (no result yet)"):
+                return ending
+            self.shutdown.wait(POLL_S)
+        sup.stop()  # reaped already; this joins its log pump
+        for c in self.children:  # a process that died may have taken the route down with it
+            if c is not sup and not c.alive():
+                return self._died(c)
+        return self._read_result(sup)
+
+    def _read_result(self, sup: Child) -> Ending:
+        code = sup.returncode
+        try:
+            result = json.loads(self.result_path.read_text())
+            if not isinstance(result, dict):
+                raise ValueError("not a JSON object")
+        except (OSError, ValueError) as exc:
+            if code == EXIT_BAD_ARGS:
+                return Ending(EXIT_BAD_ARGS, "the supervisor refused its arguments", culprit=sup.name)
+            return Ending(
+                EXIT_CHILD_DIED,
+                f"the supervisor (pid {sup.pid}) ended with {describe_exit(code)} without a result ({exc})",
+                culprit=sup.name,
+            )
+        fixed = fixtures_fixed(result)
+        if fixed != (code == 0):
+            logger.warning(
+                "the supervisor ended with %s but its result says success=%s", describe_exit(code), fixed
+            )
+        ok = fixed and code == 0
+        return Ending(
+            EXIT_OK if ok else EXIT_FIXTURE_FAILED, "" if ok else "not every fixture was fixed", result
+        )
+
+    def stop(self) -> dict[str, int]:
+        """Stop every child (SIGTERM, wait, SIGKILL) and whatever is left in their process groups."""
+        # Stopping is bounded (STOP_TIMEOUT_S, then SIGKILL): a second Ctrl-C must not cut it short.
+        previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            if self.bus is not None:
+                self.bus.close()
+            codes = stop_all(self.children, STOP_TIMEOUT_S)
+            for c in self.children:  # grandchildren that outlived their parent
+                c.signal_group(signal.SIGKILL)
+            return codes
+        finally:
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+
+
+# --------------------------------------------------------------------------- report
+
+
+def _table(result: dict[str, Any]) -> str:
+    """The per-fixture table, for a supervisor that has no ``format_table``."""
+    rows = [f"{'fixture':8s}{'clip':6s}{'iter':>4s}  {'outcome':26s} {'truth':14s} ζ of each iteration"]
+    for f in result.get("fixtures", []):
+        zetas = " ".join(str(a.get("zeta")) for a in f.get("attempts", []))
+        rows.append(
+            f"{f.get('fixture', '?'):8s}{f.get('clip', '?'):6s}{f.get('iterations', 0):4d}  "
+            f"{f.get('outcome', '?'):26s} {f.get('truth', ''):14s} {zetas}"
+        )
+    return "\n".join(rows)
+
+
+def format_result(result: dict[str, Any]) -> str:
+    """The supervisor's own table (``services.supervisor.format_table``) if it has one."""
+    supervisor = importlib.import_module("services.supervisor")
+    format_table: Callable[[dict[str, Any]], str] = getattr(supervisor, "format_table", _table)
+    return format_table(result)
+
+
+def report(ending: Ending, children: list[Child], *, as_json: bool, out: TextIO) -> None:
+    """Print the result on ``out``; on failure, say why on the log (with a dead child's last lines)."""
+    if ending.error:
+        logger.error("%s", ending.error)
+    for c in children:
+        if c.name == ending.culprit:
+            logger.error("last %d lines of the %s (%s):", LAST_LINES, c.name, describe_exit(c.returncode))
+            for line in c.lines[-LAST_LINES:]:
+                logger.error("  %s", line)
+    if ending.code == EXIT_TIMEOUT:
+        logger.error("the processes' exit codes: %s", ending.processes)
+    if as_json:
+        doc: dict[str, Any] = dict(ending.result) if ending.result is not None else {"success": False}
+        if ending.error:
+            doc["error"] = ending.error
+        doc["processes"] = ending.processes
+        print(json.dumps(doc, indent=2), file=out, flush=True)
+    elif ending.result is not None:
+        print(format_result(ending.result), file=out, flush=True)
+    if ending.result is not None:
+        fixtures = ending.result.get("fixtures", [])
+        fixed = sum(1 for f in fixtures if f.get("outcome") == "success")
+        logger.info("%s: %d of %d fixtures fixed", ending.result.get("mode", "route"), fixed, len(fixtures))
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="clipfix-launch",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n\n".join(__doc__.split("\n\n")[2:]),
+    )
+    p.add_argument("--scene", help="scene TOML file (default: the built-in Table III board)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sim, vision and supervisor (default: 0)")
+    p.add_argument("--fast", action="store_true", help="free-running sim clock instead of real time")
+    p.add_argument(
+        "--no-estimation",
+        action="store_true",
+        help="baseline: the paper's prior skill, without the contact estimator",
+    )
+    p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
+    p.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        help="endpoint the sim listens on and the others connect to (default: a free loopback port)",
+    )
+    p.add_argument(
+        "--timeout-s",
+        type=float,
+        default=DEFAULT_TIMEOUT_S,
+        help=f"wall-clock limit of the whole run [s] (default: {DEFAULT_TIMEOUT_S:g})",
+    )
+    p.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, default="INFO")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        load_scene(args.scene)  # a bad scene fails here, before anything starts
+        Keys(args.cell)
+        endpoint = args.listen or f"tcp/127.0.0.1:{free_port()}"
+        BusConfig(listen=(endpoint,))
+        if not args.timeout_s > 0:
+            raise ConfigError("timeout-s", args.timeout_s, "must be > 0")
+    except ClipFixError as exc:
+        print(f"clipfix-launch: {exc}", file=sys.stderr)
+        return EXIT_BAD_ARGS
+    console = Console(sys.stderr)
+    _configure_logging(args.log_level, console)
+    mode = "baseline (no estimation)" if args.no_estimation else "estimation"
+    logger.info(
+        "scene %s, seed %d, %s, clock %s, cell %s, endpoint %s",
+        args.scene or "table3 (built in)",
+        args.seed,
+        mode,
+        "free" if args.fast else "realtime",
+        args.cell,
+        endpoint,
+    )
+    with Shutdown() as shutdown, tempfile.TemporaryDirectory(prefix="clipfix-launch-") as tmp:
+        launcher = Launcher(args, endpoint, console, shutdown, Path(tmp) / "result.json")
+        try:
+            ending = launcher.run()
+        except KeyboardInterrupt:  # a second Ctrl-C while the route ran
+            ending = Ending(EXIT_INTERRUPTED, "interrupted: stopping every process")
+        finally:
+            console.clear_progress()
+            codes = launcher.stop()
+        if launcher.supervisor is not None:
+            # the supervisor's own exit, not stop()'s: it had ended before
+            codes["supervisor"] = int(launcher.supervisor.popen.returncode)
+        ending.processes = codes
+    report(ending, launcher.children, as_json=args.json, out=sys.stdout)
+    return ending.code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
