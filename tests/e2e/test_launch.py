@@ -1,0 +1,205 @@
+"""clipfix-launch as a user runs it: the whole cell, one route, and nothing left behind."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import signal
+import subprocess
+from collections.abc import Callable, Iterator
+
+import pytest
+
+from common.bus import BusConfig, ZenohBus
+from common.keys import Keys
+from services.launch import EXIT_BAD_ARGS, EXIT_CHILD_DIED, EXIT_INTERRUPTED
+from services.processes import Child, free_port, python_module, spawn
+from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, wait_for
+
+pytestmark = pytest.mark.e2e
+
+CELL = "e2e-launch"
+# Generous: the machine is shared, and stopping may take SIGTERM's grace period and then SIGKILL.
+LAUNCHER_EXIT_TIMEOUT_S = 60.0
+GONE_TIMEOUT_S = 10.0  # a stopped process may take a moment to be reaped
+ROUTE_TIMEOUT_S = 900.0
+STARTED = re.compile(r"^\[launch\] started (\w+) pid (\d+)$")
+BACKGROUND_ROLES = ("sim", "estimator", "vision")
+
+
+def _supervisor_runs_routes() -> bool:
+    """The supervisor's route mode (with --result-file) is being written alongside the launcher."""
+    help_text = subprocess.run(
+        python_module("services.supervisor", "run", "--help"), capture_output=True, text=True, timeout=60
+    ).stdout
+    return "--result-file" in help_text
+
+
+needs_route = pytest.mark.skipif(
+    not _supervisor_runs_routes(), reason="services.supervisor run has no --result-file (route) yet"
+)
+
+
+def started_pids(launcher: Child) -> dict[str, int]:
+    """The children the launcher said it started, by name."""
+    found = (STARTED.match(line) for line in list(launcher.lines))
+    return {m.group(1): int(m.group(2)) for m in found if m is not None}
+
+
+def gone(pid: int) -> bool:
+    """True once neither the process nor anything in its process group exists."""
+    try:
+        os.kill(pid, 0)
+        return False
+    except ProcessLookupError:
+        pass
+    try:
+        os.killpg(pid, 0)  # each child leads its own group: grandchildren would be here
+        return False
+    except ProcessLookupError:
+        return True
+
+
+def assert_nothing_left(pids: dict[str, int]) -> None:
+    for name, pid in pids.items():
+        wait_for(lambda pid=pid: gone(pid), GONE_TIMEOUT_S, f"the {name} (pid {pid}) to be gone")
+
+
+@pytest.fixture
+def launch() -> Iterator[Callable[..., tuple[Child, str]]]:
+    """Start ``python -m services.launch --fast`` on a fresh endpoint; returns (launcher, endpoint).
+
+    After the test the launcher and anything it started are killed, so a failing
+    test leaves nothing behind either.
+    """
+    started: list[Child] = []
+
+    def start(*args: str) -> tuple[Child, str]:
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        argv = python_module("services.launch", "--fast", "--listen", endpoint, "--cell", CELL, *args)
+        launcher = spawn("launch", argv, echo=None)
+        started.append(launcher)
+        return launcher, endpoint
+
+    yield start
+    for launcher in started:
+        pids = started_pids(launcher)
+        launcher.stop()
+        for pid in pids.values():
+            for kill in (os.killpg, os.kill):
+                with contextlib.suppress(ProcessLookupError):
+                    kill(pid, signal.SIGKILL)
+
+
+def wait_until_up(launcher: Child, endpoint: str) -> dict[str, int]:
+    """Wait for the sim, estimator and vision liveliness tokens; return the children's pids."""
+    keys = Keys(CELL)
+    needed = {keys.alive(role, role) for role in BACKGROUND_ROLES}
+    alive: set[str] = set()
+
+    def track(key: str, is_alive: bool) -> None:
+        (alive.add if is_alive else alive.discard)(key)
+
+    with ZenohBus(BusConfig(connect=(endpoint,))) as bus:
+        bus.watch_alive(keys.alive_all(), track)
+        wait_for(
+            lambda: needed <= alive or not launcher.alive(), PROCESS_START_TIMEOUT_S, "the cell to come up"
+        )
+    assert launcher.alive(), "the launcher ended early:\n" + "\n".join(launcher.lines[-40:])
+    pids = started_pids(launcher)
+    assert set(BACKGROUND_ROLES) <= set(pids), launcher.lines
+    return pids
+
+
+def wait_exit(launcher: Child) -> int:
+    wait_for(lambda: not launcher.alive(), LAUNCHER_EXIT_TIMEOUT_S, "the launcher to exit")
+    return launcher.stop()
+
+
+def test_a_killed_child_stops_the_launcher_which_names_it_and_leaves_nothing_behind(launch) -> None:
+    launcher, endpoint = launch()
+    pids = wait_until_up(launcher, endpoint)
+    os.kill(pids["estimator"], signal.SIGKILL)
+
+    code = wait_exit(launcher)
+
+    text = "\n".join(launcher.lines)
+    assert code == EXIT_CHILD_DIED, text
+    assert f"the estimator (pid {pids['estimator']}) died with killed by SIGKILL" in text, text
+    assert "last 20 lines of the estimator" in text, text
+    assert_nothing_left(started_pids(launcher))
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_to_the_launcher_stops_every_child(launch, sig: signal.Signals) -> None:
+    launcher, endpoint = launch()
+    pids = wait_until_up(launcher, endpoint)
+    os.kill(launcher.pid, sig)  # the launcher alone, as a terminal's Ctrl-C reaches it
+
+    code = wait_exit(launcher)
+
+    text = "\n".join(launcher.lines)
+    assert code == EXIT_INTERRUPTED, text
+    assert f"received {sig.name}" in text and "interrupted" in text, text
+    assert_nothing_left(pids | started_pids(launcher))
+
+
+def test_an_unknown_scene_file_exits_2_and_starts_nothing(launch) -> None:
+    launcher, _ = launch("--scene", "/nonexistent.toml")
+
+    code = wait_exit(launcher)
+
+    text = "\n".join(launcher.lines)
+    assert code == EXIT_BAD_ARGS, text
+    assert "scene" in text and "/nonexistent.toml" in text, text
+    assert started_pids(launcher) == {}, text
+
+
+def run_route(*args: str) -> tuple[int, dict, str]:
+    """Run a whole route with ``--json``; returns (exit code, the JSON on stdout, stderr)."""
+    argv = python_module("services.launch", "--fast", "--json", "--listen", f"tcp/127.0.0.1:{free_port()}")
+    proc = subprocess.Popen(
+        [*argv, "--cell", CELL, *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        out, err = proc.communicate(timeout=ROUTE_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGTERM)  # the launcher cleans up on SIGTERM
+        out, err = proc.communicate(timeout=LAUNCHER_EXIT_TIMEOUT_S)
+        pytest.fail(f"the route took more than {ROUTE_TIMEOUT_S} s:\n{err[-5000:]}")
+    return proc.returncode, json.loads(out), err  # stdout holds the JSON and nothing else
+
+
+@needs_route
+def test_the_default_route_with_estimation_fixes_every_clip() -> None:
+    code, result, err = run_route()
+
+    assert result["mode"] == "estimation", err[-5000:]
+    assert [f["outcome"] for f in result["fixtures"]] == ["success"] * 4, result
+    assert result["success"] is True
+    assert code == 0, err[-5000:]
+    assert set(result["processes"]) == {"sim", "estimator", "vision", "supervisor"}
+    assert all(c == 0 for c in result["processes"].values()), result["processes"]
+
+
+@needs_route
+def test_the_default_route_without_estimation_shows_the_prior_skills_failures() -> None:
+    code, result, err = run_route("--no-estimation")
+
+    assert result["mode"] == "baseline", err[-5000:]
+    outcomes = {f["fixture"]: f["outcome"] for f in result["fixtures"]}
+    assert outcomes == {
+        "P1": "missed contact",
+        "P2": "entry blockage",
+        "P3": "entry blockage",
+        "P4": "success",
+    }, result
+    assert result["success"] is False
+    assert code == 1, err[-5000:]
+    assert "estimator" not in result["processes"]
