@@ -21,6 +21,7 @@ import numpy as np
 
 from common.bus import BusConfig, ZenohBus, add_bus_arguments
 from common.keys import Keys
+from services.bench_system import DEFAULT_FIXTURES, MATCH_WINDOW_MS, RUN_TIMEOUT_S
 from sim.physics import Cell
 from sim.runner import CellRunner
 from sim.scene import load_scene
@@ -193,6 +194,28 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("detect", help="every detector on the same simulated trials (Tables I, II)")
     t.add_argument("--trials", type=int, default=3, help="trials per setting (the paper: 10)")
     t.add_argument("--json", action="store_true", help="print one JSON document")
+    y = sub.add_parser("system", help="contact event -> MP switch applied in the sim, real processes")
+    y.add_argument("--runs", type=int, default=5, help="fresh cells, one clip fixing each (default 5)")
+    y.add_argument(
+        "--fixture",
+        action="append",
+        default=None,
+        help=f"fixture of the runs, repeatable, cycled through (default: {' '.join(DEFAULT_FIXTURES)})",
+    )
+    y.add_argument("--scene", default=None)
+    y.add_argument(
+        "--run-timeout-s",
+        type=float,
+        default=RUN_TIMEOUT_S,
+        help=f"one supervisor run [s] (default {RUN_TIMEOUT_S:g})",
+    )
+    y.add_argument(
+        "--match-window-ms",
+        type=float,
+        default=MATCH_WINDOW_MS,
+        help=f"a context later than this after an event is not its reaction (default {MATCH_WINDOW_MS:g})",
+    )
+    y.add_argument("--json", action="store_true", help="print one JSON document")
     k = sub.add_parser("_sink", help=argparse.SUPPRESS)
     k.add_argument("--seconds", type=float, default=60.0)
     add_bus_arguments(k, default_connect=())
@@ -208,6 +231,13 @@ def main(argv: list[str] | None = None) -> int:
         from services import bench_estimator
 
         result = bench_estimator.run(args)
+    elif args.what == "system":
+        from services import bench_system
+
+        result = bench_system.run(args)
+        if not args.json:
+            print(bench_system.summary(result))
+            return 0
     elif args.what == "detect":
         from services import experiments
 
