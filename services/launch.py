@@ -160,15 +160,15 @@ class Ending:
 
 
 def describe_exit(code: int | None) -> str:
-    """``exit code 1`` or ``killed by SIGKILL`` (Popen gives -N for signal N)."""
+    """``exited with code 1`` or ``was killed by SIGKILL`` (Popen gives -N for signal N)."""
     if code is None:
-        return "still running"
+        return "is still running"
     if code < 0:
         try:
-            return f"killed by {signal.Signals(-code).name}"
+            return f"was killed by {signal.Signals(-code).name}"
         except ValueError:
-            return f"killed by signal {-code}"
-    return f"exit code {code}"
+            return f"was killed by signal {-code}"
+    return f"exited with code {code}"
 
 
 def fixtures_fixed(result: dict[str, Any]) -> bool:
@@ -281,13 +281,17 @@ class Launcher:
             if c is not self.supervisor and not c.alive():
                 return self._died(c)
         if time.monotonic() > self._deadline:
-            return Ending(EXIT_TIMEOUT, f"timed out after {self.args.timeout_s:g} s: {waiting_for()}")
+            return Ending(
+                EXIT_TIMEOUT,
+                f"timed out after {self.args.timeout_s:g} s: {waiting_for()}",
+                culprit=self.supervisor.name if self.supervisor is not None else "",
+            )
         return None
 
     def _died(self, c: Child) -> Ending:
         return Ending(
             EXIT_CHILD_DIED,
-            f"the {c.name} (pid {c.pid}) died with {describe_exit(c.returncode)} before the route ended",
+            f"the {c.name} (pid {c.pid}) {describe_exit(c.returncode)} before the route ended",
             culprit=c.name,
         )
 
@@ -339,14 +343,12 @@ class Launcher:
                 return Ending(EXIT_BAD_ARGS, "the supervisor refused its arguments", culprit=sup.name)
             return Ending(
                 EXIT_CHILD_DIED,
-                f"the supervisor (pid {sup.pid}) ended with {describe_exit(code)} without a result ({exc})",
+                f"the supervisor (pid {sup.pid}) {describe_exit(code)} without a result ({exc})",
                 culprit=sup.name,
             )
         fixed = fixtures_fixed(result)
         if fixed != (code == 0):
-            logger.warning(
-                "the supervisor ended with %s but its result says success=%s", describe_exit(code), fixed
-            )
+            logger.warning("the supervisor %s but its result says success=%s", describe_exit(code), fixed)
         ok = fixed and code == 0
         return Ending(
             EXIT_OK if ok else EXIT_FIXTURE_FAILED, "" if ok else "not every fixture was fixed", result
@@ -396,7 +398,7 @@ def report(ending: Ending, children: list[Child], *, as_json: bool, out: TextIO)
         logger.error("%s", ending.error)
     for c in children:
         if c.name == ending.culprit:
-            logger.error("last %d lines of the %s (%s):", LAST_LINES, c.name, describe_exit(c.returncode))
+            logger.error("last %d lines of the %s:", LAST_LINES, c.name)
             for line in c.lines[-LAST_LINES:]:
                 logger.error("  %s", line)
     if ending.code == EXIT_TIMEOUT:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import functools
+import io
 import json
 import os
 import re
@@ -14,7 +16,14 @@ import pytest
 
 from common.bus import BusConfig, ZenohBus
 from common.keys import Keys
-from services.launch import EXIT_BAD_ARGS, EXIT_CHILD_DIED, EXIT_INTERRUPTED
+from services.launch import (
+    EXIT_BAD_ARGS,
+    EXIT_CHILD_DIED,
+    EXIT_INTERRUPTED,
+    EXIT_TIMEOUT,
+    Console,
+    fixtures_fixed,
+)
 from services.processes import Child, free_port, python_module, spawn
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, wait_for
 
@@ -64,7 +73,7 @@ def gone(pid: int) -> bool:
 
 def assert_nothing_left(pids: dict[str, int]) -> None:
     for name, pid in pids.items():
-        wait_for(lambda pid=pid: gone(pid), GONE_TIMEOUT_S, f"the {name} (pid {pid}) to be gone")
+        wait_for(functools.partial(gone, pid), GONE_TIMEOUT_S, f"the {name} (pid {pid}) to be gone")
 
 
 @pytest.fixture
@@ -127,8 +136,8 @@ def test_a_killed_child_stops_the_launcher_which_names_it_and_leaves_nothing_beh
 
     text = "\n".join(launcher.lines)
     assert code == EXIT_CHILD_DIED, text
-    assert f"the estimator (pid {pids['estimator']}) died with killed by SIGKILL" in text, text
-    assert "last 20 lines of the estimator" in text, text
+    assert f"the estimator (pid {pids['estimator']}) was killed by SIGKILL" in text, text
+    assert "last 20 lines of the estimator:" in text, text
     assert_nothing_left(started_pids(launcher))
 
 
@@ -155,6 +164,17 @@ def test_an_unknown_scene_file_exits_2_and_starts_nothing(launch) -> None:
     assert code == EXIT_BAD_ARGS, text
     assert "scene" in text and "/nonexistent.toml" in text, text
     assert started_pids(launcher) == {}, text
+
+
+def test_a_run_past_its_time_limit_stops_everything_and_says_what_it_waited_for(launch) -> None:
+    launcher, _ = launch("--timeout-s", "0.2")  # far less than a MuJoCo process takes to start
+
+    code = wait_exit(launcher)
+
+    text = "\n".join(launcher.lines)
+    assert code == EXIT_TIMEOUT, text
+    assert "timed out after 0.2 s" in text and "did not declare liveliness" in text, text
+    assert_nothing_left(started_pids(launcher))
 
 
 def run_route(*args: str) -> tuple[int, dict, str]:
@@ -203,3 +223,47 @@ def test_the_default_route_without_estimation_shows_the_prior_skills_failures() 
     assert result["success"] is False
     assert code == 1, err[-5000:]
     assert "estimator" not in result["processes"]
+
+
+# The console and the verdict, without processes: what the runs above rely on.
+
+
+def test_a_child_line_clears_the_progress_line_and_draws_it_again_below() -> None:
+    stream = io.StringIO()
+    console = Console(stream, tty=True)
+    console.redraw("P2 (2/4) fixing")
+    console.line("[sim] hello")
+    console.clear_progress()
+
+    assert (
+        stream.getvalue() == "\r\x1b[KP2 (2/4) fixing" + "\r\x1b[K[sim] hello\nP2 (2/4) fixing" + "\r\x1b[K"
+    )
+
+
+def test_off_a_terminal_the_console_draws_no_progress_line() -> None:
+    stream = io.StringIO()
+    console = Console(stream, tty=False)
+    console.redraw("P2 (2/4) fixing")
+    console.line("[sim] hello")
+
+    assert stream.getvalue() == "[sim] hello\n"
+
+
+def _fixture(outcome: str) -> dict[str, object]:
+    return {"fixture": "P1", "clip": "U1", "iterations": 1, "outcome": outcome, "attempts": []}
+
+
+@pytest.mark.parametrize(
+    ("result", "fixed"),
+    [
+        ({"success": True, "fixtures": [_fixture("success")]}, True),
+        ({"success": True, "fixtures": [_fixture("success"), _fixture("missed contact")]}, False),
+        ({"success": False, "fixtures": [_fixture("success")]}, False),
+        ({"success": True, "fixtures": []}, False),
+        ({"success": "yes", "fixtures": [_fixture("success")]}, False),
+    ],
+)
+def test_a_route_counts_as_fixed_only_if_the_result_and_every_fixture_say_so(
+    result: dict[str, object], fixed: bool
+) -> None:
+    assert fixtures_fixed(result) is fixed
