@@ -291,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
             F_push_n=args.F_push,
             T_push_s=args.T_push,
             profile=args.profile,
-            half_span_m=scene.cable.length_m / 2,
+            half_span_m=scene.cable.span_m / 2,
             approach_m=scene.cable.approach_m,
         )
     except ClipFixError as exc:

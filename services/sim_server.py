@@ -237,8 +237,10 @@ class SimServer:
     def _take_commands(self) -> None:
         for arm in self.arms:
             for grip in self._grip_in[arm].drain():
-                self.runner.grasp(arm, grip.grasp)
-                self.status("info", "gripper", f"{'grasp' if grip.grasp else 'release'}", arm=arm)
+                if self.runner.grasp(arm, grip.grasp):
+                    self.status("info", "gripper", f"{'grasp' if grip.grasp else 'release'}", arm=arm)
+                else:
+                    self.status("warn", "grasp_failed", "no cable within reach of the gripper", arm=arm)
             for cmd in self._cmd_in[arm].drain():
                 if cmd.arm != arm:
                     self.status(

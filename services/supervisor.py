@@ -145,7 +145,7 @@ class FixtureRunner:
         pos, quat = scene.design_frame(fixture)  # as designed: δz is unknown
         self.frame = FixtureFrame(fixture, pos, quat)
         self.clip = scene.fixture(fixture).clip
-        self.base = SkillParams(half_span_m=scene.cable.length_m / 2, approach_m=scene.cable.approach_m)
+        self.base = SkillParams(half_span_m=scene.cable.span_m / 2, approach_m=scene.cable.approach_m)
         self.rng = np.random.default_rng(seed)
         self.max_iterations = max_iterations
         self.ranges = ranges

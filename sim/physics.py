@@ -27,6 +27,8 @@ CABLE_CONAFFINITY = 1
 # Grasp: the cable's first two vertices at each end are held, so the hand
 # holds the end tangent as a real gripper does.
 GRASP_VERTICES = 2
+# The follower's gripper closes on the cable only if a vertex is this near its TCP.
+GRASP_CAPTURE_M = 0.02
 # TCP orientation in the object frame: x along the cable, z pointing down.
 R_OBJ_TCP = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
 IK_TOLERANCE_M = 1e-5
@@ -173,24 +175,25 @@ class Cell:
         b = sc.board
         cab = sc.cable.cable
         start = self.frames[sc.cable.start_fixture]
+        # The held segment is centred on the clip; the tail runs on behind the follower.
+        side = 1.0 if sc.cable.master == "right" else -1.0
+        offset = side * (sc.cable.span_m - sc.cable.length_m) / 2
         c_pos = (
             start.pos_m
             - start.fixture.dz_m * np.array([0, 0, 1.0])
             + start.rot[:, 1] * (-sc.cable.approach_m)
+            + start.rot[:, 0] * offset
         )
         c_quat = quat_wxyz(start.rot)
         n = sc.cable.segments
-        spacing = sc.cable.length_m / n
+        spacing = sc.cable.spacing_m
         clips = "".join(
             clip_body_xml(fr.fixture.name, fr.fixture.spec, tuple(fr.pos_m), fr.fixture.yaw_rad)
             for fr in self.frames.values()
         )
         eqs = []
-        for name, ends in (
-            ("left", range(GRASP_VERTICES)),
-            ("right", range(n, n - GRASP_VERTICES, -1)),
-        ):
-            for i, v in enumerate(ends):
+        for name in ("left", "right"):
+            for i, v in enumerate(self._held_vertices(name, self._start_vertex(name))):
                 eqs.append(
                     f'<connect name="{name}_grasp_{i}" body1="cable_{v}" body2="{arms[name].grasp_body}" '
                     f'anchor="0 0 0" solref="0.002 1"/>'
@@ -227,6 +230,26 @@ class Cell:
     {"".join(a.actuator_xml() for a in arms.values())}
   </actuator>
 </mujoco>"""
+
+    def _start_vertex(self, arm: str) -> int:
+        """The vertex ``arm`` holds at the start: the master its end, the follower span_m from it."""
+        c = self.scene.cable
+        n = c.segments
+        k = round(c.span_m / c.spacing_m)
+        if arm == c.master:
+            return n if arm == "right" else 0
+        return n - k if c.master == "right" else k
+
+    def _held_vertices(self, arm: str, v: int) -> tuple[int, ...]:
+        """The GRASP_VERTICES vertices a hand at vertex ``v`` holds: v and the next towards the master."""
+        c = self.scene.cable
+        step = 1 if c.master == "right" else -1
+        if arm == c.master:
+            step = -step  # the master's end: inwards
+        vs = [v + i * step for i in range(GRASP_VERTICES)]
+        if not all(0 <= x <= c.segments for x in vs):
+            vs = [v - i * step for i in range(GRASP_VERTICES)]
+        return tuple(vs)
 
     def _index_clips(self) -> None:
         m = self.model
@@ -274,8 +297,7 @@ class Cell:
         start = self.frames[self.scene.cable.start_fixture]
         r_tcp = start.rot @ R_OBJ_TCP
         for name in self.arms:
-            v = 0 if name == "left" else self.nvert - 1
-            target = d.xpos[self.vert_bodies[v]].copy()
+            target = d.xpos[self.vert_bodies[self._start_vertex(name)]].copy()
             self.solve_ik_seeded(name, target, r_tcp)
         mujoco.mj_forward(m, d)
         for arm in self.arms.values():
@@ -343,18 +365,35 @@ class Cell:
         r = self.model.jnt_range[[self.model.joint(j).id for j in arm.spec.joint_names]]
         return np.minimum(q - r[:, 0], r[:, 1] - q)
 
-    def bind_grasp(self, arm_name: str) -> None:
-        """Attach the nearest cable end to the hand where it is now (gripper closes)."""
+    def bind_grasp(self, arm_name: str) -> bool:
+        """Close the gripper: hold the cable where it is now, relative to the hand.
+
+        The master holds its cable end (wherever the hand is: the end never
+        leaves it). The follower takes the cable vertex nearest its TCP and the
+        next one towards the master, if that vertex is within
+        ``GRASP_CAPTURE_M``; otherwise nothing is grasped and False returned.
+        """
         m, d = self.model, self.data
         arm = self.arms[arm_name]
         g = arm.grasp_body
-        for eq in arm.eqs:
-            v = m.eq_obj1id[eq]
+        if arm_name == self.scene.cable.master:
+            held = self._held_vertices(arm_name, self._start_vertex(arm_name))
+        else:
+            tcp = d.site_xpos[arm.site]
+            dist = np.linalg.norm(d.xpos[self.vert_bodies] - tcp, axis=1)
+            nearest = int(np.argmin(dist))
+            if dist[nearest] > GRASP_CAPTURE_M:
+                return False
+            held = self._held_vertices(arm_name, nearest)
+        for eq, vi in zip(arm.eqs, held, strict=True):
+            v = int(self.vert_bodies[vi])
+            m.eq_obj1id[eq] = v
             # connect: anchor 1 is in the vertex body, anchor 2 in the grasp body.
             rel = d.xmat[g].reshape(3, 3).T @ (d.xpos[v] - d.xpos[g])
             m.eq_data[eq, 0:3] = 0.0
             m.eq_data[eq, 3:6] = rel
             d.eq_active[eq] = 1
+        return True
 
     def release_grasp(self, arm_name: str) -> None:
         for eq in self.arms[arm_name].eqs:

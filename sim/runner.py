@@ -69,11 +69,12 @@ class CellRunner:
         pos, rot = self.cell.ee_pose(arm)
         self.controllers[arm].hold(pos, rot)
 
-    def grasp(self, arm: str, close: bool) -> None:
+    def grasp(self, arm: str, close: bool) -> bool:
+        """Close (True: False if there was no cable to take) or open the gripper."""
         if close:
-            self.cell.bind_grasp(arm)
-        else:
-            self.cell.release_grasp(arm)
+            return self.cell.bind_grasp(arm)
+        self.cell.release_grasp(arm)
+        return True
 
     def tick(self) -> dict[str, ArmSnapshot]:
         """Compute torques from the current state, step the physics, report."""

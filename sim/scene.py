@@ -94,16 +94,24 @@ class Board:
 class CableSetup:
     """The cable and where it starts.
 
-    The cable is one segment held at its two ends by the two hands; it starts
-    straight, along the x axis of ``start_fixture``, ``approach_m`` in front of
-    the clip (along -y) at the clip's design height.
+    The master arm holds the cable's end all along; the follower holds it
+    ``span_m`` along the cable from that end, so the two hands hold a segment
+    of ``span_m`` across a clip, and the rest of the cable (the tail) trails
+    behind the follower. The cable starts straight along the x axis of
+    ``start_fixture``, ``approach_m`` in front of the clip (along -y) at the
+    clip's design height, with the held segment centred on the clip. With
+    ``length_m == span_m`` the hands hold the two ends.
     """
 
     variant: str = "M"
-    length_m: float = 0.12
-    segments: int = 12
+    # The Table III route pulls ~0.35 m of cable through the clips: 0.48 m
+    # leaves a tail behind P1 at the end.
+    length_m: float = 0.48
+    segments: int = 32
     start_fixture: str = "P1"
     approach_m: float = 0.02
+    span_m: float = 0.12
+    master: str = "right"
 
     def __post_init__(self) -> None:
         if self.variant not in CABLE_VARIANTS:
@@ -114,6 +122,25 @@ class CableSetup:
             raise ConfigError("cable.segments", self.segments, "must be an integer within [4, 80]")
         if not 0.0 <= self.approach_m <= 0.2:
             raise ConfigError("cable.approach_m", self.approach_m, "must be within [0, 0.2] m")
+        if not 0.04 <= self.span_m <= self.length_m:
+            raise ConfigError("cable.span_m", self.span_m, f"must be within [0.04, length_m = {self.length_m}] m")
+        if self.master not in ("left", "right"):
+            raise ConfigError("cable.master", self.master, "must be 'left' or 'right'")
+        spacing = self.length_m / self.segments
+        if abs(self.span_m / spacing - round(self.span_m / spacing)) > 1e-6:
+            raise ConfigError(
+                "cable.span_m", self.span_m, f"must be a whole number of segments of {spacing:.6g} m"
+            )
+
+    @property
+    def spacing_m(self) -> float:
+        """Rest length of one cable segment [m]."""
+        return self.length_m / self.segments
+
+    @property
+    def follower(self) -> str:
+        """The arm that grasps the cable only while a clip is fixed."""
+        return "left" if self.master == "right" else "right"
 
     @property
     def cable(self) -> CableVariant:
@@ -151,11 +178,11 @@ class Scene:
     )
     board: Board = field(default_factory=Board)
     fixtures: tuple[Fixture, ...] = (
-        Fixture("P1", "U1", (0.52, 0.18), dz_m=-0.010),
+        Fixture("P1", "U1", (0.52, 0.165), dz_m=-0.010),
         # C clips open in different directions (the paper's C1..C3 differ so).
-        Fixture("P2", "C1", (0.58, 0.06), yaw_deg=-100.0, dz_m=0.003),
-        Fixture("P3", "C3", (0.52, -0.06), yaw_deg=-80.0, dz_m=0.005),
-        Fixture("P4", "C3", (0.58, -0.18), dz_m=0.0),
+        Fixture("P2", "C1", (0.56, 0.055), yaw_deg=-100.0, dz_m=0.003),
+        Fixture("P3", "C3", (0.52, -0.055), yaw_deg=-80.0, dz_m=0.005),
+        Fixture("P4", "C3", (0.56, -0.165), dz_m=0.0),
     )
     cable: CableSetup = field(default_factory=CableSetup)
     sensor: SensorModel = field(default_factory=SensorModel)

@@ -90,7 +90,7 @@ def run_trial(spec: TrialSpec, scene: Scene | None = None, *, keep_states: bool 
     p = replace(
         spec.params,
         height_m=fx.dz_m + spec.rel_height_m,
-        half_span_m=sc.cable.length_m / 2,
+        half_span_m=sc.cable.span_m / 2,
         approach_m=sc.cable.approach_m,
     )
     ci = cell.clip_names.index(spec.fixture)

@@ -47,7 +47,10 @@ SCENE = Scene(
         Fixture("Q3", "C3", (0.52, -0.06)),
         Fixture("Q4", "U1", (0.58, -0.18)),
     ),
-    cable=CableSetup(start_fixture="Q1"),
+    # The held segment alone (no tail to drape over a neighbouring clip of
+    # this board), at 1 cm a segment. The route's 1.5 cm segments give the same
+    # outcomes except C2's rear wall, which then carries 25 % more than the push.
+    cable=CableSetup(length_m=0.12, segments=12, span_m=0.12, start_fixture="Q1"),
 )
 
 
