@@ -314,9 +314,15 @@ class Launcher:
 
         while missing():
             if ending := self._check(not_up):
+                if ending.code == EXIT_TIMEOUT:
+                    ending.culprit = next(iter(missing()), "")
                 return ending
             if time.monotonic() > start_deadline:
-                return Ending(EXIT_TIMEOUT, f"{not_up()} within {START_TIMEOUT_S:g} s")
+                return Ending(
+                    EXIT_TIMEOUT,
+                    f"{not_up()} within {START_TIMEOUT_S:g} s",
+                    culprit=next(iter(missing()), ""),
+                )
             self.shutdown.wait(POLL_S)
         logger.info("%s alive on %s", ", ".join(needed.values()), self.endpoint)
 
@@ -359,15 +365,17 @@ class Launcher:
         # Stopping is bounded (STOP_TIMEOUT_S, then SIGKILL): a second Ctrl-C must not cut it short.
         previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
-            if self.bus is not None:
-                self.bus.close()
             codes = stop_all(self.children, STOP_TIMEOUT_S)
             for c in self.children:  # grandchildren that outlived their parent
                 c.signal_group(signal.SIGKILL)
             return codes
         finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
+            try:
+                if self.bus is not None:
+                    self.bus.close()
+            finally:
+                for s, handler in previous.items():
+                    signal.signal(s, handler)
 
 
 # --------------------------------------------------------------------------- report
