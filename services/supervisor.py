@@ -1,14 +1,27 @@
-"""The shape-control supervisor (so far: clip fixing at one fixture, with self-adjustment).
+"""The shape-control supervisor: Algorithm 1 over a scene's route, and its CLI.
 
-Algorithm 1's inner loop against a running cell: at a fixture, sample the hand
-height x_h^z and F_push, run the MPs (stretch, contact until the estimator's
-CEI, pause until still, insertion until its CCI reports the detachment, fixed),
-read the attempt's contact-state sequence, and after a failure retreat in
-front of the clip, move the ranges by the anomaly (``services.core.supervisor``)
-and try again, up to an iteration limit. The route across fixtures, vision,
-and the launch script are still to come.
+For each fixture of the route: shape tracking brings the hands there
+(``services.core.tracking``: the master carries the cable's end, the follower
+regrasps the cable from the vision shape), then clip fixing runs in
+iterations. Each iteration samples the hand height x_h^z and F_push, runs the
+MPs (stretch, contact until the estimator's CEI, pause until still, insertion
+until its CCI reports the detachment, fixed), reads the contact-state sequence
+zeta, and after a failure retreats, moves the sampling ranges by the anomaly
+(``services.core.supervisor``) and tries again, up to an iteration limit.
 
-    clipfix-supervisor run --fixture P2 --connect tcp/127.0.0.1:7447 [--json]
+The switches on the estimator's events (contact -> pause, insertion -> fixed)
+are made in the event's bus callback, so the reaction does not wait for the
+supervisor's loop. ``--no-estimation`` runs the paper's prior skill instead:
+contact ends when the hands stop (velocity), the push rises on a fixed
+schedule, nominal parameters (δz assumed 0), one iteration, no diagnosis.
+
+Both modes label each fixture's outcome from the sim's ground truth as well
+(``truth``): for evaluation only, never to steer.
+
+    clipfix-supervisor run --connect tcp/127.0.0.1:7447            # the scene's route
+    clipfix-supervisor run --fixture P2 --connect ...               # one fixture
+    clipfix-supervisor status --connect ...                         # where it is
+    clipfix-supervisor abort --connect ...                          # stop, forces off
 """
 
 from __future__ import annotations
@@ -22,16 +35,39 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from common.bus import BusConfig, ZenohBus, add_bus_arguments
+from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
 from common.errors import ClipFixError
-from common.frames import insertion_axis
+from common.frames import insertion_axis, quat_to_mat
 from common.keys import Keys
-from common.messages import ArmState, ContactEvent, MPContext
+from common.messages import (
+    ArmState,
+    CableShape,
+    ClipTruth,
+    ContactEvent,
+    GripperCommand,
+    MPContext,
+    SimStatus,
+    SupervisorStatus,
+)
 from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
+from common.setpoints import mp_command
 from services.core.supervisor import Attempt, Outcome, Ranges, ResampleRule, sample, update
+from services.core.tracking import (
+    Frame,
+    PlanError,
+    TrackingConfig,
+    check_path,
+    follower_carry,
+    follower_lift,
+    follower_path,
+    interpolate,
+    master_path,
+    point_along,
+)
 from sim.scene import Scene, load_scene
 
 logger = logging.getLogger("clipfix.supervisor")
@@ -45,12 +81,35 @@ CONTACT_TRAVEL_LIMIT_M = 0.08  # past the clip: the cable went over it
 PAUSE_MIN_S = 0.3
 PAUSE_MAX_S = 2.0
 STILL_M_S = 0.002
+SETTLED_FOR_S = 0.1  # baseline: the contact MP ends once the hands were still this long
 INSERTION_EXTRA_S = 0.5
 FIXED_S = 0.3
 RETREAT_TIMEOUT_S = 10.0
-ARRIVED_M = 0.003
+ARRIVED_M = 0.004
 FORCE_RECORD_SAMPLES = 200  # polls (~1 ms each) at the end of the insertion
+TRACK_SPEED_M_S = 0.05  # shape tracking: hand speed along its path
+TRACK_PERIOD_S = 0.02  # shape tracking: one set-point every 20 ms of sim time
+TRACK_ARRIVE_S = 2.0  # wait at most this long for a hand to reach its last set-point
+CABLE_SETTLE_S = 0.5  # after the master's travel, before reading the shape
+GRIP_S = 0.1  # gripper closing/opening time
+SHAPE_MAX_AGE_S = 0.5
+FORCE_TOUCH_N = 1.0  # truth: the cable touched a clip harder than this
 DEFAULT_RANGES = Ranges(h_lo_m=-0.002, h_hi_m=0.002, F_lo_n=15.0, F_hi_n=20.0)
+NOMINAL = SkillParams()  # the baseline's fixed parameters: height 0, F_push 20 N
+
+
+class Aborted(Exception):
+    """An abort request arrived."""
+
+
+@dataclass
+class Reaction:
+    """A switch the event callback makes itself when zeta meets ``when``."""
+
+    attempt: int
+    when: Callable[[tuple[int, ...]], bool]
+    do: Callable[[], None]
+    fired: bool = False
 
 
 @dataclass
@@ -60,15 +119,79 @@ class Link:
     lock: threading.Lock = field(default_factory=threading.Lock)
     states: dict[str, ArmState] = field(default_factory=dict)
     zeta_by_attempt: dict[int, tuple[int, ...]] = field(default_factory=dict)
+    reaction: Reaction | None = None
+    shape: CableShape | None = None
+    truth: ClipTruth | None = None
+    watch_clip: str = ""
+    seen: dict[str, bool] = field(default_factory=dict)  # truth flags of watch_clip since reset
+    grasp_failed: bool = False
 
     def on_state(self, m: ArmState) -> None:
         with self.lock:
             self.states[m.arm] = m
 
     def on_event(self, m: ContactEvent) -> None:
-        if m.detector == "cci":
+        if m.detector != "cci":
+            return
+        zeta = tuple(int(z) for z in m.zeta)
+        with self.lock:
+            self.zeta_by_attempt[m.attempt] = zeta
+            r = self.reaction
+            fire = r is not None and not r.fired and r.attempt == m.attempt and r.when(zeta)
+            if fire:
+                assert r is not None
+                r.fired = True
+        if fire:
+            assert r is not None
+            r.do()
+
+    def on_shape(self, m: CableShape) -> None:
+        with self.lock:
+            self.shape = m
+
+    def on_truth(self, m: ClipTruth) -> None:
+        with self.lock:
+            if self.watch_clip not in m.clips:
+                return
+            i = m.clips.index(self.watch_clip)
+            s = self.seen
+            s["in_pocket"] = bool(m.in_pocket[i])  # the latest, not "ever"
+            s["ever_in_pocket"] = s.get("ever_in_pocket", False) or bool(m.in_pocket[i])
+            touched = bool(m.force_n[i] > FORCE_TOUCH_N)
+            s["touched"] = s.get("touched", False) or touched
+            s["base"] = s.get("base", False) or (bool(m.touching_base[i]) and touched)
+
+    def on_status(self, m: SimStatus) -> None:
+        if m.code == "grasp_failed":
             with self.lock:
-                self.zeta_by_attempt[m.attempt] = tuple(int(z) for z in m.zeta)
+                self.grasp_failed = True
+
+    def watch(self, clip: str) -> None:
+        with self.lock:
+            self.watch_clip = clip
+            self.seen = {}
+
+    def truth_label(self) -> str:
+        """What the physics says happened at the watched clip since ``watch``."""
+        with self.lock:
+            s = dict(self.seen)
+        if not s:
+            return "no truth"
+        if s.get("in_pocket"):
+            return "in pocket"
+        if s.get("ever_in_pocket"):
+            return "left the pocket"
+        if s.get("base"):
+            return "blocked at the base"
+        if s.get("touched"):
+            return "blocked at the opening"
+        return "never touched"
+
+    def arm(self, reaction: Reaction | None) -> Reaction | None:
+        """Install (or clear, with None) the reaction; returns the previous one."""
+        with self.lock:
+            old, self.reaction = self.reaction, reaction
+            return old
 
     def sim_time(self) -> float:
         with self.lock:
@@ -77,6 +200,10 @@ class Link:
     def zeta(self, attempt: int) -> tuple[int, ...]:
         with self.lock:
             return self.zeta_by_attempt.get(attempt, (0,))
+
+    def hand(self, arm: str) -> np.ndarray:
+        with self.lock:
+            return np.array(self.states[arm].O_T_EE[12:15])
 
     def hands(self, frame: FixtureFrame) -> dict[str, tuple[float, float, float]]:
         with self.lock:
@@ -104,6 +231,7 @@ class FixtureResult:
     clip: str
     attempts: list[Attempt]
     outcome: str
+    truth: str = ""
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -111,6 +239,7 @@ class FixtureResult:
             "clip": self.clip,
             "iterations": len(self.attempts),
             "outcome": self.outcome,
+            "truth": self.truth,
             "attempts": [
                 {
                     "height_mm": round(a.height_m * 1e3, 2),
@@ -125,16 +254,27 @@ class FixtureResult:
         }
 
 
-class FixtureRunner:
-    """Clip fixing with self-adjustment at one fixture of a running cell."""
+class Supervisor:
+    """Algorithm 1 against a running cell: the route, clip fixing, shape tracking.
+
+    Args:
+        bus: an open bus to the cell.
+        keys: the cell's keys.
+        scene: the scene as designed (the fixtures' δz is unknown here).
+        estimation: use the contact estimator (False: the paper's prior skill).
+        seed: seeds the parameter sampling.
+        max_iterations: iterations per fixture before it fails.
+        ranges: the first iteration's sampling ranges.
+        rule: how failures move the ranges.
+    """
 
     def __init__(
         self,
         bus: ZenohBus,
         keys: Keys,
         scene: Scene,
-        fixture: str,
         *,
+        estimation: bool = True,
         seed: int = 0,
         max_iterations: int = 8,
         ranges: Ranges = DEFAULT_RANGES,
@@ -142,47 +282,112 @@ class FixtureRunner:
     ) -> None:
         self.bus = bus
         self.keys = keys
-        pos, quat = scene.design_frame(fixture)  # as designed: δz is unknown
-        self.frame = FixtureFrame(fixture, pos, quat)
-        self.clip = scene.fixture(fixture).clip
+        self.scene = scene
+        self.estimation = estimation
+        self.master = scene.cable.master
+        self.follower = scene.cable.follower
+        self.frames = {f.name: FixtureFrame(f.name, *scene.design_frame(f.name)) for f in scene.fixtures}
+        self.tracking = TrackingConfig(span_m=scene.cable.span_m, approach_m=scene.cable.approach_m)
         self.base = SkillParams(half_span_m=scene.cable.span_m / 2, approach_m=scene.cable.approach_m)
         self.rng = np.random.default_rng(seed)
         self.max_iterations = max_iterations
         self.ranges = ranges
         self.rule = rule or ResampleRule()
         self.link = Link()
+        self.abort_requested = threading.Event()
+        self.frame = self.frames[scene.cable.start_fixture]
+        self.mp_id = 0
+        self._send_lock = threading.Lock()
+        self._status_lock = threading.Lock()
+        self._status_seq = 0
+        self._st: dict[str, object] = dict(
+            state="starting", fixture="", fixture_index=0, fixtures_total=len(scene.fixtures),
+            mp="", iteration=0, zeta=(0,), height_m=0.0, F_push_n=0.0, message="",
+        )  # fmt: skip
         bus.subscribe(keys.arm_state_all(), self.link.on_state, expect=ArmState)
         bus.subscribe(keys.estimator_events(), self.link.on_event, expect=ContactEvent)
-        self._ctx = bus.publisher(keys.supervisor_context(), drop=False)
-        self._cmd = {a: bus.publisher(keys.arm_command(a), drop=False) for a in ("left", "right")}
+        bus.subscribe(keys.vision_shape(), self.link.on_shape, expect=CableShape)
+        bus.subscribe(keys.sim_truth(), self.link.on_truth, expect=ClipTruth)
+        bus.subscribe(keys.sim_status(), self.link.on_status, expect=SimStatus)
+        self._ctx = bus.publisher(keys.supervisor_context(), express=True, drop=False)
+        self._cmd = {a: bus.publisher(keys.arm_command(a), express=True, drop=False) for a in ("left", "right")}
+        self._grip = {a: bus.publisher(keys.gripper_command(a), express=True, drop=False) for a in ("left", "right")}
+        self._status = bus.publisher(keys.supervisor_status(), drop=False)
+        bus.serve(keys.supervisor_query("status"), lambda _: self.status_message())
+        bus.serve(keys.supervisor_query("abort"), self._on_abort)
         bus.declare_alive(keys.alive("commander", COMMANDER))
-        self.mp_id = 0
+
+    # -------------------------------------------------------------- status
+    def status_message(self) -> SupervisorStatus:
+        with self._status_lock:
+            st = dict(self._st)
+            self._status_seq += 1
+            seq = self._status_seq
+        return SupervisorStatus(
+            stamp_ns=int(self.link.sim_time() * 1e9),
+            seq=seq,
+            state=str(st["state"]),
+            mode="estimation" if self.estimation else "baseline",
+            fixture=str(st["fixture"]),
+            fixture_index=int(st["fixture_index"]),  # type: ignore[call-overload]
+            fixtures_total=int(st["fixtures_total"]),  # type: ignore[call-overload]
+            mp=str(st["mp"]),
+            iteration=int(st["iteration"]),  # type: ignore[call-overload]
+            zeta=np.array(st["zeta"], dtype=float),
+            height_m=float(st["height_m"]),  # type: ignore[arg-type]
+            F_push_n=float(st["F_push_n"]),  # type: ignore[arg-type]
+            message=str(st["message"]),
+            wall_ns=time.monotonic_ns(),
+        )
+
+    def _set(self, **kw: object) -> None:
+        with self._status_lock:
+            self._st.update(kw)
+        self._status.put(self.status_message())
+
+    def _on_abort(self, _: bytes | None) -> SupervisorStatus:
+        logger.warning("abort requested")
+        self.abort_requested.set()
+        with self._status_lock:
+            self._st["message"] = "abort requested"
+        return self.status_message()
 
     # ------------------------------------------------------------ plumbing
     def _send(self, mp: str, p: SkillParams, attempt: int, **kw: object) -> None:
-        self.mp_id += 1
-        self._ctx.put(
-            MPContext(
-                stamp_ns=int(self.link.sim_time() * 1e9),
-                seq=self.mp_id,
-                commander=COMMANDER,
-                mp_id=self.mp_id,
-                mp_name=mp,
-                attempt=attempt,
-                fixture=self.frame.name,
-                frame_pos_m=np.array(self.frame.pos_m),
-                frame_quat_wxyz=np.array(self.frame.quat_wxyz),
-                wall_ns=time.monotonic_ns(),
+        """Publish the MP's context, then both arms' set-points (any thread)."""
+        with self._send_lock:
+            self.mp_id += 1
+            mp_id = self.mp_id
+            frame = self.frame
+            self._ctx.put(
+                MPContext(
+                    stamp_ns=int(self.link.sim_time() * 1e9),
+                    seq=mp_id,
+                    commander=COMMANDER,
+                    mp_id=mp_id,
+                    mp_name=mp,
+                    attempt=attempt,
+                    fixture=frame.name,
+                    frame_pos_m=np.array(frame.pos_m),
+                    frame_quat_wxyz=np.array(frame.quat_wxyz),
+                    wall_ns=time.monotonic_ns(),
+                )
             )
-        )
-        for c in set_points(mp, self.frame, p, commander=COMMANDER, mp_id=self.mp_id, **kw):  # type: ignore[arg-type]
-            self._cmd[c.arm].put(c)
+            for c in set_points(mp, frame, p, commander=COMMANDER, mp_id=mp_id, **kw):  # type: ignore[arg-type]
+                self._cmd[c.arm].put(c)
+        self._set(mp=mp, zeta=self.link.zeta(attempt))
         logger.info("attempt %d: %s (h=%+.1f mm, F=%.1f N)", attempt, mp, p.height_m * 1e3, p.F_push_n)
+
+    def _current_mp_id(self) -> int:
+        with self._send_lock:
+            return self.mp_id
 
     def _until(self, done: Callable[[], bool], sim_s: float) -> bool:
         end = self.link.sim_time() + sim_s
         deadline = time.monotonic() + sim_s * 20 + 30
         while self.link.sim_time() < end:
+            if self.abort_requested.is_set():
+                raise Aborted
             if done():
                 return True
             if time.monotonic() > deadline:
@@ -190,127 +395,380 @@ class FixtureRunner:
             time.sleep(0.001)
         return bool(done())
 
+    def _wait(self, sim_s: float) -> None:
+        self._until(lambda: False, sim_s)
+
     def _mean_y(self) -> float:
         h = self.link.hands(self.frame)
         return float(np.mean([v[1] for v in h.values()]))
 
-    # -------------------------------------------------------------- attempt
-    def attempt(self, n: int, height_m: float, F_push_n: float) -> Attempt:
-        p = SkillParams(
+    # -------------------------------------------------------- clip fixing
+    def _params(self, height_m: float, F_push_n: float) -> SkillParams:
+        return SkillParams(
             height_m=height_m,
             F_push_n=F_push_n,
             half_span_m=self.base.half_span_m,
             approach_m=self.base.approach_m,
         )
+
+    def _fixed(self, p: SkillParams, n: int) -> None:
+        hold = {a: v[1] for a, v in self.link.hands(self.frame).items()}
+        self._send("fixed", p, n, hold_y_m=hold)
+
+    def attempt(self, n: int, height_m: float, F_push_n: float) -> Attempt:
+        """One clip-fixing iteration with the estimator (the paper's improved skill)."""
+        p = self._params(height_m, F_push_n)
+        self._set(iteration=n, height_m=height_m, F_push_n=F_push_n, zeta=(0,))
         self._send("approach", p, n)
-        self._until(lambda: False, APPROACH_SETTLE_S)
+        self._wait(APPROACH_SETTLE_S)
         self._send("stretch", p, n)
-        self._until(lambda: False, STRETCH_S)
+        self._wait(STRETCH_S)
         y0 = self._mean_y()
+        contact = Reaction(n, lambda z: z == (0, 1), lambda: self._send("pause", p, n))
+        self.link.arm(contact)
         self._send("contact", p, n)
-        established = self._until(
-            lambda: self.link.zeta(n) == (0, 1) or self._mean_y() - y0 > CONTACT_TRAVEL_LIMIT_M,
-            CONTACT_TIME_LIMIT_S,
-        )
+        self._until(lambda: contact.fired or self._mean_y() - y0 > CONTACT_TRAVEL_LIMIT_M, CONTACT_TIME_LIMIT_S)
+        self.link.arm(None)
         travel = 0.0
         ratio = 0.0
-        if established and self.link.zeta(n) == (0, 1):
-            self._send("pause", p, n)
+        if contact.fired:
             t0 = self.link.sim_time()
             self._until(
                 lambda: self.link.sim_time() - t0 >= PAUSE_MIN_S and self.link.speed() < STILL_M_S,
                 PAUSE_MAX_S,
             )
             y_ins = self._mean_y()
+            detach = Reaction(n, lambda z: len(z) >= 3, lambda: self._fixed(p, n))
+            self.link.arm(detach)
             self._send("insertion", p, n)
             record: deque[tuple[float, float]] = deque(maxlen=FORCE_RECORD_SAMPLES)
 
             def detached() -> bool:
                 record.append(self.link.vertical_and_insertion(self.frame))
-                return len(self.link.zeta(n)) >= 3
+                return detach.fired
 
             self._until(detached, p.T_push_s + INSERTION_EXTRA_S)
+            self.link.arm(None)
             travel = self._mean_y() - y_ins
             fz = float(np.mean([r[0] for r in record])) if record else 0.0
             fc = float(np.mean([r[1] for r in record])) if record else 0.0
             ratio = fz / fc if abs(fc) > 1e-6 else 0.0
-        hold = {a: v[1] for a, v in self.link.hands(self.frame).items()}
-        self._send("fixed", p, n, hold_y_m=hold)
-        self._until(lambda: False, FIXED_S)
+            if not detach.fired:
+                self._fixed(p, n)
+        else:
+            self._fixed(p, n)
+        self._wait(FIXED_S)
         zeta = self.link.zeta(n)
+        self._set(zeta=zeta)
         a = Attempt(height_m, F_push_n, zeta, insertion_travel_m=travel, vertical_ratio=ratio)
         if a.outcome != Outcome.SUCCESS:
             self._retreat(p, n)
         return a
+
+    def baseline_attempt(self, n: int) -> Attempt:
+        """The prior skill: velocity-ended contact, scheduled push, nominal parameters."""
+        p = NOMINAL
+        p = self._params(p.height_m, p.F_push_n)
+        self._set(iteration=n, height_m=p.height_m, F_push_n=p.F_push_n, zeta=(0,))
+        self._send("approach", p, n)
+        self._wait(APPROACH_SETTLE_S)
+        self._send("stretch", p, n)
+        self._wait(STRETCH_S)
+        y0 = self._mean_y()
+        self._send("contact", p, n)
+        still_since: list[float | None] = [None]
+
+        def stopped() -> bool:
+            if self._mean_y() - y0 > CONTACT_TRAVEL_LIMIT_M:
+                return True
+            now = self.link.sim_time()
+            if self.link.speed() < STILL_M_S and self._mean_y() - y0 > ARRIVED_M:
+                still_since[0] = now if still_since[0] is None else still_since[0]
+                return now - still_since[0] >= SETTLED_FOR_S
+            still_since[0] = None
+            return False
+
+        self._until(stopped, CONTACT_TIME_LIMIT_S)
+        self._send("pause", p, n)
+        self._wait(PAUSE_MIN_S)
+        self._send("insertion", p, n)
+        self._wait(p.T_push_s + INSERTION_EXTRA_S)
+        self._fixed(p, n)
+        self._wait(FIXED_S)
+        return Attempt(p.height_m, p.F_push_n, self.link.zeta(n))
 
     def _retreat(self, p: SkillParams, n: int) -> None:
         self._send("retreat", p, n, from_m=self.link.hands(self.frame))
         goal = -p.approach_m
         self._until(lambda: abs(self._mean_y() - goal) < ARRIVED_M, RETREAT_TIMEOUT_S)
 
-    def run(self) -> FixtureResult:
+    def fix(self, name: str, first_attempt: int) -> FixtureResult:
+        """Clip fixing with self-adjustment at fixture ``name`` (the hands are in front of it)."""
+        self.frame = self.frames[name]
+        clip = self.scene.fixture(name).clip
+        self.link.watch(name)
+        self._set(state="fixing", fixture=name)
         attempts: list[Attempt] = []
+        if not self.estimation:
+            attempts.append(self.baseline_attempt(first_attempt))
+            truth = self.link.truth_label()
+            outcome = {"in pocket": "success", "never touched": "missed contact"}.get(truth, "entry blockage")
+            return FixtureResult(name, clip, attempts, outcome, truth)
         r = self.ranges
-        for n in range(1, self.max_iterations + 1):
+        for i in range(self.max_iterations):
             h, f = sample(r, self.rng)
-            a = self.attempt(n, h, f)
+            a = self.attempt(first_attempt + i, h, f)
             attempts.append(a)
-            logger.info("attempt %d: zeta %s -> %s", n, list(a.zeta), a.outcome.value)
+            logger.info("%s attempt %d: zeta %s -> %s", name, i + 1, list(a.zeta), a.outcome.value)
             if a.outcome == Outcome.SUCCESS:
-                return FixtureResult(self.frame.name, self.clip, attempts, "success")
+                return FixtureResult(name, clip, attempts, "success", self.link.truth_label())
             r = update(r, a, self.rule)
         return FixtureResult(
-            self.frame.name, self.clip, attempts, f"failed after {self.max_iterations} iterations"
+            name, clip, attempts, f"failed after {self.max_iterations} iterations", self.link.truth_label()
         )
 
+    # ------------------------------------------------------ shape tracking
+    def _tracking_frame(self, name: str) -> Frame:
+        f = self.frames[name]
+        return Frame(name, np.array(f.pos_m), quat_to_mat(f.quat_wxyz))
 
-def table(results: list[FixtureResult]) -> str:
-    rows = ["fixture clip  iter  outcome    zeta of each iteration / parameters"]
-    for res in results:
+    def _stream(self, arm: str, waypoints: list[np.ndarray]) -> None:
+        """Move one hand through ``waypoints`` (world), one set-point per TRACK_PERIOD_S."""
+        frame = self.frame
+        start = self.link.hand(arm)
+        step = TRACK_SPEED_M_S * TRACK_PERIOD_S
+        self._set(mp="track")
+        for target in interpolate(start, waypoints, step):
+            with self._send_lock:
+                self.mp_id += 1
+                mp_id = self.mp_id
+                self._ctx.put(
+                    MPContext(
+                        stamp_ns=int(self.link.sim_time() * 1e9), seq=mp_id, commander=COMMANDER,
+                        mp_id=mp_id, mp_name="track", attempt=0, fixture=frame.name,
+                        frame_pos_m=np.array(frame.pos_m), frame_quat_wxyz=np.array(frame.quat_wxyz),
+                        wall_ns=time.monotonic_ns(),
+                    )
+                )  # fmt: skip
+                self._cmd[arm].put(
+                    mp_command(
+                        arm=arm, commander=COMMANDER, mp_id=mp_id, mp_name="track",
+                        frame_pos_m=frame.pos_m, frame_quat_wxyz=frame.quat_wxyz,
+                        target_pos_m=tuple(object_coords(frame, target)),
+                    )
+                )  # fmt: skip
+            self._wait(TRACK_PERIOD_S)
+        last = waypoints[-1]
+        self._until(lambda: float(np.linalg.norm(self.link.hand(arm) - last)) < ARRIVED_M, TRACK_ARRIVE_S)
+
+    def _gripper(self, arm: str, close: bool) -> None:
+        self._grip[arm].put(
+            GripperCommand(
+                stamp_ns=int(self.link.sim_time() * 1e9), seq=self._current_mp_id(), arm=arm,
+                commander=COMMANDER, grasp=close,
+            )
+        )  # fmt: skip
+        self._wait(GRIP_S)
+
+    def _fresh_shape(self) -> CableShape:
+        def fresh() -> bool:
+            s = self.link.shape
+            return s is not None and self.link.sim_time() - s.stamp_ns * 1e-9 < SHAPE_MAX_AGE_S
+
+        if not self._until(fresh, 5.0):
+            raise PlanError("no recent cable shape from vision")
+        assert self.link.shape is not None
+        return self.link.shape
+
+    def track(self, frm: str, to: str) -> None:
+        """Shape tracking from fixture ``frm`` (done) to ``to``: regrasp in front of ``to``."""
+        self._set(state="tracking", fixture=to, iteration=0, zeta=(0,), mp="track")
+        cfg = self.tracking
+        a, b = self._tracking_frame(frm), self._tracking_frame(to)
+        fixtures = [self._tracking_frame(n) for n in self.frames]
+        self.frame = self.frames[to]
+        follower_here = self.link.hand(self.follower)
+        lift = follower_lift(follower_here, cfg)
+        self._gripper(self.follower, False)
+        self._stream(self.follower, lift)
+        master_here = self.link.hand(self.master)
+        path = master_path(master_here, a, b, cfg)
+        check_path(master_here, path, lift[-1], fixtures, cfg, allowed=(frm, to))
+        self._stream(self.master, path)
+        self._wait(CABLE_SETTLE_S)
+        shape = self._fresh_shape()
+        grasp = point_along(shape.points, cfg.span_m)
+        follower_here = self.link.hand(self.follower)
+        down = follower_path(follower_here, grasp, cfg)
+        master_now = self.link.hand(self.master)
+        check_path(follower_here, down, master_now, fixtures, cfg, allowed=(frm, to))
+        self._stream(self.follower, down)
+        with self.link.lock:
+            self.link.grasp_failed = False
+        self._gripper(self.follower, True)
+        if self.link.grasp_failed:
+            raise PlanError(f"the follower found no cable at {np.round(grasp, 3).tolist()}")
+        carry = follower_carry(grasp, b, cfg)
+        check_path(grasp, carry, master_now, fixtures, cfg, allowed=(frm, to))
+        self._stream(self.follower, carry)
+
+    # ---------------------------------------------------------------- route
+    def run(self, route: list[str]) -> list[FixtureResult]:
+        """Algorithm 1 over ``route`` (starting where the cable starts)."""
+        results: list[FixtureResult] = []
+        attempt_id = 1
+        prev: str | None = None
+        for i, name in enumerate(route):
+            self._set(fixture_index=i, fixture=name)
+            try:
+                if prev is not None:
+                    self.track(prev, name)
+                res = self.fix(name, attempt_id)
+            except PlanError as exc:
+                logger.error("%s: %s", name, exc)
+                res = FixtureResult(name, self.scene.fixture(name).clip, [], f"no path: {exc}", "")
+            except Aborted:
+                self._fixed(self.base, attempt_id)
+                results.append(FixtureResult(name, self.scene.fixture(name).clip, [], "aborted", ""))
+                self._set(state="aborted", message="aborted on request")
+                return results
+            results.append(res)
+            attempt_id += max(1, len(res.attempts))
+            self._set(message=f"{name}: {res.outcome}")
+            logger.info("%s (%s): %s after %d iteration(s); truth: %s",
+                        name, res.clip, res.outcome, len(res.attempts), res.truth)  # fmt: skip
+            if res.outcome.startswith("no path"):
+                break
+            prev = name
+        ok = all(r.outcome == "success" for r in results) and len(results) == len(route)
+        self._set(state="done" if ok else "failed")
+        return results
+
+
+# --------------------------------------------------------------------- report
+def result_json(results: list[FixtureResult], *, mode: str, scene: str, seed: int, route: list[str]) -> dict:
+    return {
+        "mode": mode,
+        "scene": scene,
+        "seed": seed,
+        "route": route,
+        "success": len(results) == len(route) and all(r.outcome == "success" for r in results),
+        "fixtures": [r.to_json() for r in results],
+    }
+
+
+def format_table(result: dict) -> str:
+    """The per-fixture result table of a ``result_json`` dict."""
+    rows = [
+        f"mode: {result.get('mode', '?')}   scene: {result.get('scene', '?')}   seed: {result.get('seed', '?')}",
+        f"{'fixture':7s} {'clip':4s} {'iter':>4s}  {'outcome':16s} {'truth':22s} zeta of each iteration (h, F_push)",
+    ]
+    for f in result.get("fixtures", []):
         per = "; ".join(
-            f"{list(a.zeta)} h={a.height_m * 1e3:+.1f}mm F={a.F_push_n:.1f}N" for a in res.attempts
+            f"{a['zeta']} ({a['height_mm']:+.1f} mm, {a['F_push_n']:.1f} N)" for a in f.get("attempts", [])
         )
-        rows.append(f"{res.fixture:7s} {res.clip:5s} {len(res.attempts):4d}  {res.outcome:10s} {per}")
+        rows.append(
+            f"{f['fixture']:7s} {f['clip']:4s} {f['iterations']:4d}  {f['outcome']:16s} {f.get('truth', ''):22s} {per}"
+        )
+    n_ok = sum(1 for f in result.get("fixtures", []) if f["outcome"] == "success")
+    rows.append(f"{n_ok}/{len(result.get('route', result.get('fixtures', [])))} fixtures succeeded")
     return "\n".join(rows)
 
 
+# ------------------------------------------------------------------------ CLI
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="clipfix-supervisor", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("run", help="clip fixing with self-adjustment at one fixture of a running cell")
-    r.add_argument("--fixture", required=True)
-    r.add_argument("--scene", default=None)
-    r.add_argument("--cell", default="cell0")
+    r = sub.add_parser("run", help="run the scene's route (or one fixture) against a running cell")
+    r.add_argument("--fixture", default=None, help="only this fixture (the cable must start there)")
+    r.add_argument("--scene", default=None, help="scene TOML (default: the built-in Table III board)")
+    r.add_argument("--no-estimation", action="store_true", help="the paper's prior skill, no estimator")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--max-iterations", type=int, default=8)
-    r.add_argument("--json", action="store_true")
-    r.add_argument("--log-level", default="INFO")
-    add_bus_arguments(r)
+    r.add_argument("--json", action="store_true", help="print the result as JSON")
+    r.add_argument("--result-file", default=None, help="also write the result JSON here")
+    for name, helptext in (("status", "print the running supervisor's status"), ("abort", "stop it, forces off")):
+        q = sub.add_parser(name, help=helptext)
+        q.add_argument("--json", action="store_true")
+        q.add_argument("--timeout-s", type=float, default=2.0)
+        sub.choices[name] = q
+    for q in sub.choices.values():
+        q.add_argument("--cell", default="cell0")
+        q.add_argument("--log-level", default="INFO")
+        add_bus_arguments(q)
     return p
+
+
+def _status_text(m: SupervisorStatus) -> str:
+    return (
+        f"{m.state} ({m.mode}): fixture {m.fixture or '-'} [{m.fixture_index + 1}/{m.fixtures_total}] "
+        f"mp {m.mp or '-'} iteration {m.iteration} zeta {[int(z) for z in m.zeta]} "
+        f"h={m.height_m * 1e3:+.1f} mm F_push={m.F_push_n:.1f} N {m.message}"
+    ).rstrip()
+
+
+def _query(args: argparse.Namespace, keys: Keys, config: BusConfig) -> int:
+    with ZenohBus(config) as bus:
+        replies = bus.query(keys.supervisor_query(args.cmd), timeout_s=args.timeout_s, expect=SupervisorStatus)
+    if not replies:
+        print(f"clipfix-supervisor: no supervisor answered on cell {keys.cell}", file=sys.stderr)
+        return 1
+    m = replies[0]
+    if args.json:
+        print(json.dumps({k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in vars_of(m).items()}))
+    else:
+        print(("abort requested; " if args.cmd == "abort" else "") + _status_text(m))
+    return 0
+
+
+def vars_of(m: SupervisorStatus) -> dict[str, object]:
+    return {name: getattr(m, name) for name, _ in m._FIELDS}
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     try:
-        scene = load_scene(args.scene)
-        scene.fixture(args.fixture)
         keys = Keys(args.cell)
         config = BusConfig.from_args(args)
+        if args.cmd != "run":
+            return _query(args, keys, config)
+        scene = load_scene(args.scene)
+        if args.fixture is not None:
+            scene.fixture(args.fixture)
+        route = [args.fixture] if args.fixture else [f.name for f in scene.fixtures]
+        start = route[0]
     except ClipFixError as exc:
         print(f"clipfix-supervisor: {exc}", file=sys.stderr)
         return 2
-    with ZenohBus(config) as bus:
-        if not bus.wait_alive(
-            [keys.alive("sim", "sim"), keys.alive("estimator", "estimator")], START_TIMEOUT_S
-        ):
-            print("clipfix-supervisor: no sim and estimator on this cell", file=sys.stderr)
+    estimation = not args.no_estimation
+    needed = [keys.alive("sim", "sim")] + ([keys.alive("estimator", "estimator")] if estimation else [])
+    if len(route) > 1:
+        needed.append(keys.alive("vision", "vision"))
+    with Shutdown() as shutdown, ZenohBus(config) as bus:
+        if not bus.wait_alive(needed, START_TIMEOUT_S):
+            print(f"clipfix-supervisor: not all of {needed} are alive on this cell", file=sys.stderr)
             return 1
-        res = FixtureRunner(
-            bus, keys, scene, args.fixture, seed=args.seed, max_iterations=args.max_iterations
-        ).run()
-    print(json.dumps(res.to_json(), indent=2) if args.json else table([res]))
-    return 0 if res.outcome == "success" else 1
+        sup = Supervisor(bus, keys, scene, estimation=estimation, seed=args.seed, max_iterations=args.max_iterations)
+        if scene.cable.start_fixture != start:
+            # One fixture of a cell started elsewhere: clip fixing only, where the sim put the cable.
+            logger.info("fixture %s: the cable must start there (clipfix-sim --start-fixture %s)", start, start)
+        sup.frame = sup.frames[start]
+        watcher = threading.Thread(target=lambda: shutdown._event.wait() or sup.abort_requested.set(), daemon=True)
+        watcher.start()
+        results = sup.run(route)
+    out = result_json(
+        results, mode="estimation" if estimation else "baseline", scene=scene.name, seed=args.seed, route=route
+    )
+    text = json.dumps(out, indent=2)
+    if args.result_file:
+        try:
+            Path(args.result_file).write_text(text + "\n")
+        except OSError as exc:
+            print(f"clipfix-supervisor: cannot write --result-file {args.result_file}: {exc}", file=sys.stderr)
+            return 2
+    print(text if args.json else format_table(out))
+    return 0 if out["success"] else 1
 
 
 if __name__ == "__main__":
