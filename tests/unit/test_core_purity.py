@@ -7,7 +7,15 @@ import sys
 
 import pytest
 
-CORES = ["services.core.estimator", "common.profiles", "common.frames", "sim.impedance"]
+CORES = [
+    "services.core.estimator",
+    "services.core.supervisor",
+    "services.core.tracking",
+    "services.core.vision",
+    "common.profiles",
+    "common.frames",
+    "sim.impedance",
+]
 FORBIDDEN = ["zenoh", "msgpack", "mujoco"]
 
 
