@@ -663,7 +663,8 @@ class CableShape(Message):
 
     def check(self) -> None:
         if len(self.points_m) % 3 or len(self.points_m) < 6:
-            raise self.invalid("points_m", f"expected x, y, z of 2 or more points, got {len(self.points_m)} values")
+            n = len(self.points_m)
+            raise self.invalid("points_m", f"expected x, y, z of 2 or more points, got {n} values")
 
     @property
     def points(self) -> FloatArray:

@@ -22,7 +22,7 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -408,7 +408,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--start-fixture",
         default=None,
-        help="fixture in front of which the cable starts (default: the scene's)",
+        help="one-fixture runs: the cable starts in front of this fixture and is the held "
+        "segment only (default: the scene's whole cable at its start fixture)",
     )
     p.add_argument(
         "--clock",
@@ -442,8 +443,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scene = load_scene(args.scene)
         if args.start_fixture is not None:
-            scene.fixture(args.start_fixture)  # raises on an unknown name
-            scene = replace(scene, cable=replace(scene.cable, start_fixture=args.start_fixture))
+            scene = scene.at_fixture(args.start_fixture)
         keys = Keys(args.cell)
         config = BusConfig.from_args(args)
         shape_every_ticks(args.shape_hz, scene.control_period_s)  # refuse a bad rate before starting

@@ -310,8 +310,12 @@ class Supervisor:
         bus.subscribe(keys.sim_truth(), self.link.on_truth, expect=ClipTruth)
         bus.subscribe(keys.sim_status(), self.link.on_status, expect=SimStatus)
         self._ctx = bus.publisher(keys.supervisor_context(), express=True, drop=False)
-        self._cmd = {a: bus.publisher(keys.arm_command(a), express=True, drop=False) for a in ("left", "right")}
-        self._grip = {a: bus.publisher(keys.gripper_command(a), express=True, drop=False) for a in ("left", "right")}
+        self._cmd = {
+            a: bus.publisher(keys.arm_command(a), express=True, drop=False) for a in ("left", "right")
+        }
+        self._grip = {
+            a: bus.publisher(keys.gripper_command(a), express=True, drop=False) for a in ("left", "right")
+        }
         self._status = bus.publisher(keys.supervisor_status(), drop=False)
         bus.serve(keys.supervisor_query("status"), lambda _: self.status_message())
         bus.serve(keys.supervisor_query("abort"), self._on_abort)
@@ -427,7 +431,9 @@ class Supervisor:
         contact = Reaction(n, lambda z: z == (0, 1), lambda: self._send("pause", p, n))
         self.link.arm(contact)
         self._send("contact", p, n)
-        self._until(lambda: contact.fired or self._mean_y() - y0 > CONTACT_TRAVEL_LIMIT_M, CONTACT_TIME_LIMIT_S)
+        self._until(
+            lambda: contact.fired or self._mean_y() - y0 > CONTACT_TRAVEL_LIMIT_M, CONTACT_TIME_LIMIT_S
+        )
         self.link.arm(None)
         travel = 0.0
         ratio = 0.0
@@ -483,8 +489,9 @@ class Supervisor:
                 return True
             now = self.link.sim_time()
             if self.link.speed() < STILL_M_S and self._mean_y() - y0 > ARRIVED_M:
-                still_since[0] = now if still_since[0] is None else still_since[0]
-                return now - still_since[0] >= SETTLED_FOR_S
+                since = now if still_since[0] is None else still_since[0]
+                still_since[0] = since
+                return now - since >= SETTLED_FOR_S
             still_since[0] = None
             return False
 
@@ -660,15 +667,18 @@ def result_json(results: list[FixtureResult], *, mode: str, scene: str, seed: in
 def format_table(result: dict) -> str:
     """The per-fixture result table of a ``result_json`` dict."""
     rows = [
-        f"mode: {result.get('mode', '?')}   scene: {result.get('scene', '?')}   seed: {result.get('seed', '?')}",
-        f"{'fixture':7s} {'clip':4s} {'iter':>4s}  {'outcome':16s} {'truth':22s} zeta of each iteration (h, F_push)",
+        f"mode: {result.get('mode', '?')}   scene: {result.get('scene', '?')}   "
+        f"seed: {result.get('seed', '?')}",
+        f"{'fixture':7s} {'clip':4s} {'iter':>4s}  {'outcome':16s} {'truth':22s} "
+        "zeta of each iteration (h, F_push)",
     ]
     for f in result.get("fixtures", []):
         per = "; ".join(
             f"{a['zeta']} ({a['height_mm']:+.1f} mm, {a['F_push_n']:.1f} N)" for a in f.get("attempts", [])
         )
         rows.append(
-            f"{f['fixture']:7s} {f['clip']:4s} {f['iterations']:4d}  {f['outcome']:16s} {f.get('truth', ''):22s} {per}"
+            f"{f['fixture']:7s} {f['clip']:4s} {f['iterations']:4d}  {f['outcome']:16s} "
+            f"{f.get('truth', ''):22s} {per}"
         )
     n_ok = sum(1 for f in result.get("fixtures", []) if f["outcome"] == "success")
     rows.append(f"{n_ok}/{len(result.get('route', result.get('fixtures', [])))} fixtures succeeded")
@@ -687,7 +697,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--max-iterations", type=int, default=8)
     r.add_argument("--json", action="store_true", help="print the result as JSON")
     r.add_argument("--result-file", default=None, help="also write the result JSON here")
-    for name, helptext in (("status", "print the running supervisor's status"), ("abort", "stop it, forces off")):
+    for name, helptext in (
+        ("status", "print the running supervisor's status"),
+        ("abort", "stop it, forces off"),
+    ):
         q = sub.add_parser(name, help=helptext)
         q.add_argument("--json", action="store_true")
         q.add_argument("--timeout-s", type=float, default=2.0)
@@ -709,7 +722,9 @@ def _status_text(m: SupervisorStatus) -> str:
 
 def _query(args: argparse.Namespace, keys: Keys, config: BusConfig) -> int:
     with ZenohBus(config) as bus:
-        replies = bus.query(keys.supervisor_query(args.cmd), timeout_s=args.timeout_s, expect=SupervisorStatus)
+        replies = bus.query(
+            keys.supervisor_query(args.cmd), timeout_s=args.timeout_s, expect=SupervisorStatus
+        )
     if not replies:
         print(f"clipfix-supervisor: no supervisor answered on cell {keys.cell}", file=sys.stderr)
         return 1
@@ -749,23 +764,38 @@ def main(argv: list[str] | None = None) -> int:
         if not bus.wait_alive(needed, START_TIMEOUT_S):
             print(f"clipfix-supervisor: not all of {needed} are alive on this cell", file=sys.stderr)
             return 1
-        sup = Supervisor(bus, keys, scene, estimation=estimation, seed=args.seed, max_iterations=args.max_iterations)
+        sup = Supervisor(
+            bus, keys, scene, estimation=estimation, seed=args.seed, max_iterations=args.max_iterations
+        )
         if scene.cable.start_fixture != start:
             # One fixture of a cell started elsewhere: clip fixing only, where the sim put the cable.
-            logger.info("fixture %s: the cable must start there (clipfix-sim --start-fixture %s)", start, start)
+            logger.info(
+                "fixture %s: the cable must start there (clipfix-sim --start-fixture %s)", start, start
+            )
         sup.frame = sup.frames[start]
-        watcher = threading.Thread(target=lambda: shutdown._event.wait() or sup.abort_requested.set(), daemon=True)
-        watcher.start()
+
+        def abort_on_signal() -> None:  # SIGINT/SIGTERM: abort like a request, forces off
+            while not shutdown.requested:
+                time.sleep(0.05)
+            sup.abort_requested.set()
+
+        threading.Thread(target=abort_on_signal, name="signal-abort", daemon=True).start()
         results = sup.run(route)
     out = result_json(
-        results, mode="estimation" if estimation else "baseline", scene=scene.name, seed=args.seed, route=route
+        results,
+        mode="estimation" if estimation else "baseline",
+        scene=scene.name,
+        seed=args.seed,
+        route=route,
     )
     text = json.dumps(out, indent=2)
     if args.result_file:
         try:
             Path(args.result_file).write_text(text + "\n")
         except OSError as exc:
-            print(f"clipfix-supervisor: cannot write --result-file {args.result_file}: {exc}", file=sys.stderr)
+            print(
+                f"clipfix-supervisor: cannot write --result-file {args.result_file}: {exc}", file=sys.stderr
+            )
             return 2
     print(text if args.json else format_table(out))
     return 0 if out["success"] else 1

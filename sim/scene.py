@@ -123,7 +123,9 @@ class CableSetup:
         if not 0.0 <= self.approach_m <= 0.2:
             raise ConfigError("cable.approach_m", self.approach_m, "must be within [0, 0.2] m")
         if not 0.04 <= self.span_m <= self.length_m:
-            raise ConfigError("cable.span_m", self.span_m, f"must be within [0.04, length_m = {self.length_m}] m")
+            raise ConfigError(
+                "cable.span_m", self.span_m, f"must be within [0.04, length_m = {self.length_m}] m"
+            )
         if self.master not in ("left", "right"):
             raise ConfigError("cable.master", self.master, "must be 'left' or 'right'")
         spacing = self.length_m / self.segments
@@ -222,6 +224,18 @@ class Scene:
         z = self.board.top_z_m + f.spec.opening_height_m
         half = f.yaw_rad / 2
         return (f.xy_m[0], f.xy_m[1], z), (math.cos(half), 0.0, 0.0, math.sin(half))
+
+    def at_fixture(self, name: str) -> Scene:
+        """This scene for one-fixture runs: the cable starts at ``name`` and is the held segment only.
+
+        (A whole cable's tail would lie across the other fixtures.)
+        """
+        self.fixture(name)  # raises on an unknown name
+        c = self.cable
+        return replace(
+            self,
+            cable=replace(c, length_m=c.span_m, segments=round(c.span_m / c.spacing_m), start_fixture=name),
+        )
 
     @property
     def substeps(self) -> int:

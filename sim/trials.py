@@ -81,7 +81,7 @@ class TrialRecord:
 def run_trial(spec: TrialSpec, scene: Scene | None = None, *, keep_states: bool = False) -> TrialRecord:
     """Run one trial in a fresh cell and return its record."""
     base = scene or Scene()
-    sc = replace(base, cable=replace(base.cable, start_fixture=spec.fixture))
+    sc = base.at_fixture(spec.fixture)
     cell = Cell(sc, seed=spec.seed)
     run = CellRunner(cell)
     fx = sc.fixture(spec.fixture)

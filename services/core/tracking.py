@@ -110,7 +110,7 @@ def master_path(here: np.ndarray, frm: Frame, to: Frame, cfg: TrackingConfig) ->
     """Waypoints (world) of the master from its hold at ``frm`` to its approach pose at ``to``."""
     back = frm.rot.T @ (here - frm.origin)
     back[1] = -(cfg.approach_m + cfg.standoff_m)
-    w1 = frm.to_world(tuple(back))  # type: ignore[arg-type]
+    w1 = frm.origin + frm.rot @ back
     w2 = w1 + np.array([0.0, 0.0, cfg.rise_m])
     x = cfg.span_m / 2
     w4 = to.to_world((x, -(cfg.approach_m + cfg.standoff_m), 0.0))
