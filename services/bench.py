@@ -1,4 +1,4 @@
-"""Benchmarks with machine-readable output: ``clipfix-bench sim --json``.
+"""Benchmarks with machine-readable output: ``clipfix-bench {sim,estimator,detect,system,sweep} --json``.
 
 ``sim``: the default scene's real-time factor and per-tick cost, free-running
 (physics + both arms' controllers + state and ground-truth publishing on a real
@@ -216,6 +216,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"a context later than this after an event is not its reaction (default {MATCH_WINDOW_MS:g})",
     )
     y.add_argument("--json", action="store_true", help="print one JSON document")
+    w = sub.add_parser("sweep", help="the route with every fixture at one unseen dz, for several dz")
+    w.add_argument(
+        "--dz-mm", type=float, action="append", default=None, help="repeatable (default -10 -5 0 5 10)"
+    )
+    w.add_argument("--seed", type=int, default=0)
+    w.add_argument("--json", action="store_true", help="print one JSON document")
     k = sub.add_parser("_sink", help=argparse.SUPPRESS)
     k.add_argument("--seconds", type=float, default=60.0)
     add_bus_arguments(k, default_connect=())
@@ -238,6 +244,10 @@ def main(argv: list[str] | None = None) -> int:
         if not args.json:
             print(bench_system.summary(result))
             return 0
+    elif args.what == "sweep":
+        from services import bench_sweep
+
+        result = bench_sweep.run(args)
     elif args.what == "detect":
         from services import experiments
 

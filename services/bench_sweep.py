@@ -1,0 +1,67 @@
+"""``clipfix-bench sweep``: the route with every fixture at one unseen δz, for several δz.
+
+The requirement: success with estimation for any δz in [-10, +10] mm on any
+fixture, within 4 iterations per fixture on average. Each run writes a scene
+(the default Table III board with every fixture's ``dz_m`` set to one value),
+runs ``clipfix-launch --fast --json --scene <it>`` as real processes, and
+collects each fixture's outcome and iterations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from services.processes import python_module
+from sim.scene import DEFAULT_SCENE_FILE
+
+DEFAULT_DZ_MM = (-10.0, -5.0, 0.0, 5.0, 10.0)
+TARGET_MEAN_ITERATIONS = 4.0
+RUN_TIMEOUT_S = 1500.0
+
+
+def scene_with_dz(dz_m: float) -> str:
+    """The shipped Table III file with every fixture's dz_m replaced."""
+    out = []
+    for line in DEFAULT_SCENE_FILE.read_text().splitlines():
+        out.append(f"dz_m = {dz_m:.4f}" if line.startswith("dz_m") else line)
+    return "\n".join(out) + "\n"
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    runs: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="clipfix-sweep-") as tmp:
+        for dz_mm in args.dz_mm or DEFAULT_DZ_MM:
+            path = Path(tmp) / f"dz{dz_mm:+.0f}mm.toml"
+            path.write_text(scene_with_dz(dz_mm / 1e3))
+            argv = python_module(
+                "services.launch", "--fast", "--json", "--scene", str(path), "--seed", str(args.seed)
+            )
+            p = subprocess.run(argv, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+            try:
+                result = json.loads(p.stdout)
+            except json.JSONDecodeError:
+                result = {"fixtures": [], "error": p.stderr[-2000:]}
+            keep = ("fixture", "clip", "iterations", "outcome", "truth")
+            fixtures = [{k: f.get(k) for k in keep} for f in result.get("fixtures", [])]
+            runs.append({"dz_mm": dz_mm, "exit_code": p.returncode, "fixtures": fixtures})
+            print(f"dz {dz_mm:+.0f} mm: exit {p.returncode}", file=sys.stderr, flush=True)
+    fixtures = [f for r in runs for f in r["fixtures"]]
+    ok = [f for f in fixtures if f["outcome"] == "success"]
+    mean_iter = sum(f["iterations"] for f in fixtures) / len(fixtures) if fixtures else float("nan")
+    expected = sum(4 for _ in runs)
+    return {
+        "bench": "sweep",
+        "runs": runs,
+        "fixtures": len(fixtures),
+        "expected_fixtures": expected,
+        "successes": len(ok),
+        "mean_iterations": round(mean_iter, 2),
+        "target_mean_iterations": TARGET_MEAN_ITERATIONS,
+        "pass": len(ok) == expected and mean_iter <= TARGET_MEAN_ITERATIONS,
+    }
