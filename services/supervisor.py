@@ -245,7 +245,7 @@ class FixtureResult:
                     "height_mm": round(a.height_m * 1e3, 2),
                     "F_push_n": round(a.F_push_n, 2),
                     "zeta": list(a.zeta),
-                    "diagnosis": a.outcome.value,
+                    "diagnosis": a.outcome.value if a.zeta else "not estimated",
                     "insertion_travel_mm": round(a.insertion_travel_m * 1e3, 2),
                     "vertical_ratio": round(a.vertical_ratio, 4),
                 }
@@ -502,7 +502,7 @@ class Supervisor:
         self._wait(p.T_push_s + INSERTION_EXTRA_S)
         self._fixed(p, n)
         self._wait(FIXED_S)
-        return Attempt(p.height_m, p.F_push_n, self.link.zeta(n))
+        return Attempt(p.height_m, p.F_push_n, ())  # no estimator: no zeta
 
     def _retreat(self, p: SkillParams, n: int) -> None:
         self._send("retreat", p, n, from_m=self.link.hands(self.frame))
@@ -674,7 +674,8 @@ def format_table(result: dict) -> str:
     ]
     for f in result.get("fixtures", []):
         per = "; ".join(
-            f"{a['zeta']} ({a['height_mm']:+.1f} mm, {a['F_push_n']:.1f} N)" for a in f.get("attempts", [])
+            f"{a['zeta'] or '-'} ({a['height_mm']:+.1f} mm, {a['F_push_n']:.1f} N)"
+            for a in f.get("attempts", [])
         )
         rows.append(
             f"{f['fixture']:7s} {f['clip']:4s} {f['iterations']:4d}  {f['outcome']:16s} "

@@ -26,7 +26,7 @@ def main() -> None:
     scene = Scene()
     pos, quat = scene.design_frame(args.fixture)
     frame = FixtureFrame(args.fixture, pos, quat)
-    params = SkillParams(half_span_m=scene.cable.length_m / 2, approach_m=scene.cable.approach_m)
+    params = SkillParams(half_span_m=scene.cable.span_m / 2, approach_m=scene.cable.approach_m)
     with ZenohBus(BusConfig.from_args(args)) as bus:
         bus.declare_alive(keys.alive("commander", NAME))
         assert bus.wait_alive(keys.alive("sim", "sim"), 30.0)

@@ -146,7 +146,7 @@ def start_estimator(cell) -> object:  # type: ignore[no-untyped-def]
 
 def params(height_m: float = 0.0) -> SkillParams:
     return SkillParams(
-        height_m=height_m, half_span_m=SCENE.cable.length_m / 2, approach_m=SCENE.cable.approach_m
+        height_m=height_m, half_span_m=SCENE.cable.span_m / 2, approach_m=SCENE.cable.approach_m
     )
 
 

@@ -73,7 +73,7 @@ def frame_of(name: str) -> FixtureFrame:
 
 
 def params() -> SkillParams:
-    return SkillParams(half_span_m=SCENE.cable.length_m / 2, approach_m=SCENE.cable.approach_m)
+    return SkillParams(half_span_m=SCENE.cable.span_m / 2, approach_m=SCENE.cable.approach_m)
 
 
 def test_the_sim_publishes_both_arms_libfranka_state_every_millisecond(sim_factory, bus_to) -> None:
