@@ -57,8 +57,10 @@ def test_the_supervisor_corrects_the_unseen_offset_until_zeta_is_0_1_0(
     text = "\n".join(sup.lines)
     result = json.loads(text[text.index("{") :])
     assert code == 0, text
-    assert result["outcome"] == "success"
-    attempts = result["attempts"]
+    assert result["success"] and result["route"] == [fixture]
+    (fx,) = result["fixtures"]
+    assert fx["outcome"] == "success" and fx["truth"] == "in pocket"
+    attempts = fx["attempts"]
     assert attempts[-1]["zeta"][:3] == [0, 1, 0]
     # The design height is wrong by the unseen offset: the first try shows the paper's anomaly.
     assert tuple(attempts[0]["zeta"]) == first_anomaly
