@@ -42,7 +42,9 @@ def test_the_regrasp_point_lies_span_along_the_cable_from_the_masters_end() -> N
 def test_the_regrasp_point_survives_vision_noise() -> None:
     rng = np.random.default_rng(3)
     errs = [
-        np.linalg.norm(point_along(straight_cable() + rng.normal(0, 0.002, (33, 3)), 0.12) - [0.5, 0.12, 0.06])
+        np.linalg.norm(
+            point_along(straight_cable() + rng.normal(0, 0.002, (33, 3)), 0.12) - [0.5, 0.12, 0.06]
+        )
         for _ in range(200)
     ]
     assert float(np.percentile(errs, 95)) < 0.01  # well inside the gripper's 20 mm capture
