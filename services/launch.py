@@ -20,7 +20,6 @@ interrupted (SIGINT or SIGTERM). In every case no child process is left behind.
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import logging
 import shutil
@@ -39,6 +38,7 @@ from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import SupervisorStatus
 from services.processes import STOP_TIMEOUT_S, Child, free_port, python_module, spawn, stop_all
+from services.supervisor import format_table
 from sim.scene import load_scene
 
 logger = logging.getLogger("launch")
@@ -381,25 +381,6 @@ class Launcher:
 # --------------------------------------------------------------------------- report
 
 
-def _table(result: dict[str, Any]) -> str:
-    """The per-fixture table, for a supervisor that has no ``format_table``."""
-    rows = [f"{'fixture':8s}{'clip':6s}{'iter':>4s}  {'outcome':26s} {'truth':14s} ζ of each iteration"]
-    for f in result.get("fixtures", []):
-        zetas = " ".join(str(a.get("zeta")) for a in f.get("attempts", []))
-        rows.append(
-            f"{f.get('fixture', '?'):8s}{f.get('clip', '?'):6s}{f.get('iterations', 0):4d}  "
-            f"{f.get('outcome', '?'):26s} {f.get('truth', ''):14s} {zetas}"
-        )
-    return "\n".join(rows)
-
-
-def format_result(result: dict[str, Any]) -> str:
-    """The supervisor's own table (``services.supervisor.format_table``) if it has one."""
-    supervisor = importlib.import_module("services.supervisor")
-    format_table: Callable[[dict[str, Any]], str] = getattr(supervisor, "format_table", _table)
-    return format_table(result)
-
-
 def report(ending: Ending, children: list[Child], *, as_json: bool, out: TextIO) -> None:
     """Print the result on ``out``; on failure, say why on the log (with a dead child's last lines)."""
     if ending.error:
@@ -418,7 +399,7 @@ def report(ending: Ending, children: list[Child], *, as_json: bool, out: TextIO)
         doc["processes"] = ending.processes
         print(json.dumps(doc, indent=2), file=out, flush=True)
     elif ending.result is not None:
-        print(format_result(ending.result), file=out, flush=True)
+        print(format_table(ending.result), file=out, flush=True)
     if ending.result is not None:
         fixtures = ending.result.get("fixtures", [])
         fixed = sum(1 for f in fixtures if f.get("outcome") == "success")
