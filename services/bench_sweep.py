@@ -3,7 +3,8 @@
 The requirement: success with estimation for any δz in [-10, +10] mm on any
 fixture, within 4 iterations per fixture on average. Each run writes a scene
 (the default Table III board with every fixture's ``dz_m`` set to one value),
-runs ``clipfix-launch --fast --json --scene <it>`` as real processes, and
+runs ``clipfix-launch --json --scene <it>`` as real processes (real-time sim
+clock unless ``--fast``: a free-running sim outpaces a loaded supervisor), and
 collects each fixture's outcome and iterations.
 """
 
@@ -39,8 +40,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         for dz_mm in args.dz_mm or DEFAULT_DZ_MM:
             path = Path(tmp) / f"dz{dz_mm:+.0f}mm.toml"
             path.write_text(scene_with_dz(dz_mm / 1e3))
+            fast = ("--fast",) if args.fast else ()
             argv = python_module(
-                "services.launch", "--fast", "--json", "--scene", str(path), "--seed", str(args.seed)
+                "services.launch", *fast, "--json", "--scene", str(path), "--seed", str(args.seed)
             )
             p = subprocess.run(argv, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
             try:
