@@ -38,19 +38,6 @@ STARTED = re.compile(r"^\[launch\] started (\w+) pid (\d+)$")
 BACKGROUND_ROLES = ("sim", "estimator", "vision")
 
 
-def _supervisor_runs_routes() -> bool:
-    """The supervisor's route mode (with --result-file) is being written alongside the launcher."""
-    help_text = subprocess.run(
-        python_module("services.supervisor", "run", "--help"), capture_output=True, text=True, timeout=60
-    ).stdout
-    return "--result-file" in help_text
-
-
-needs_route = pytest.mark.skipif(
-    not _supervisor_runs_routes(), reason="services.supervisor run has no --result-file (route) yet"
-)
-
-
 def started_pids(launcher: Child) -> dict[str, int]:
     """The children the launcher said it started, by name."""
     found = (STARTED.match(line) for line in list(launcher.lines))
@@ -196,7 +183,6 @@ def run_route(*args: str) -> tuple[int, dict, str]:
     return proc.returncode, json.loads(out), err  # stdout holds the JSON and nothing else
 
 
-@needs_route
 def test_the_default_route_with_estimation_fixes_every_clip() -> None:
     code, result, err = run_route()
 
@@ -208,7 +194,6 @@ def test_the_default_route_with_estimation_fixes_every_clip() -> None:
     assert all(c == 0 for c in result["processes"].values()), result["processes"]
 
 
-@needs_route
 def test_the_default_route_without_estimation_shows_the_prior_skills_failures() -> None:
     code, result, err = run_route("--no-estimation")
 
