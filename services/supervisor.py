@@ -379,7 +379,7 @@ class Supervisor:
             )
             for c in set_points(mp, frame, p, commander=COMMANDER, mp_id=mp_id, **kw):  # type: ignore[arg-type]
                 self._cmd[c.arm].put(c)
-        self._set(mp=mp, zeta=self.link.zeta(attempt))
+        self._set(mp=mp, zeta=self.link.zeta(attempt) if self.estimation else ())
         logger.info("attempt %d: %s (h=%+.1f mm, F=%.1f N)", attempt, mp, p.height_m * 1e3, p.F_push_n)
 
     def _current_mp_id(self) -> int:
@@ -419,10 +419,14 @@ class Supervisor:
         hold = {a: v[1] for a, v in self.link.hands(self.frame).items()}
         self._send("fixed", p, n, hold_y_m=hold)
 
-    def attempt(self, n: int, height_m: float, F_push_n: float) -> Attempt:
-        """One clip-fixing iteration with the estimator (the paper's improved skill)."""
+    def attempt(self, n: int, height_m: float, F_push_n: float, iteration: int = 1) -> Attempt:
+        """One clip-fixing iteration with the estimator (the paper's improved skill).
+
+        ``n`` is the attempt id the estimator keys zeta by (unique over the
+        route); ``iteration`` counts the attempts at this fixture.
+        """
         p = self._params(height_m, F_push_n)
-        self._set(iteration=n, height_m=height_m, F_push_n=F_push_n, zeta=(0,))
+        self._set(iteration=iteration, height_m=height_m, F_push_n=F_push_n, zeta=(0,), mp="")
         self._send("approach", p, n)
         self._wait(APPROACH_SETTLE_S)
         self._send("stretch", p, n)
@@ -475,7 +479,7 @@ class Supervisor:
         """The prior skill: velocity-ended contact, scheduled push, nominal parameters."""
         p = NOMINAL
         p = self._params(p.height_m, p.F_push_n)
-        self._set(iteration=n, height_m=p.height_m, F_push_n=p.F_push_n, zeta=(0,))
+        self._set(iteration=1, height_m=p.height_m, F_push_n=p.F_push_n, zeta=(), mp="")
         self._send("approach", p, n)
         self._wait(APPROACH_SETTLE_S)
         self._send("stretch", p, n)
@@ -524,7 +528,7 @@ class Supervisor:
         r = self.ranges
         for i in range(self.max_iterations):
             h, f = sample(r, self.rng)
-            a = self.attempt(first_attempt + i, h, f)
+            a = self.attempt(first_attempt + i, h, f, iteration=i + 1)
             attempts.append(a)
             logger.info("%s attempt %d: zeta %s -> %s", name, i + 1, list(a.zeta), a.outcome.value)
             if a.outcome == Outcome.SUCCESS:
@@ -624,9 +628,10 @@ class Supervisor:
         """Algorithm 1 over ``route`` (starting where the cable starts)."""
         results: list[FixtureResult] = []
         attempt_id = 1
+        self._set(fixtures_total=len(route))
         prev: str | None = None
         for i, name in enumerate(route):
-            self._set(fixture_index=i, fixture=name)
+            self._set(fixture_index=i, fixture=name, mp="", iteration=0, zeta=(0,), message="")
             try:
                 if prev is not None:
                     self.track(prev, name)
@@ -723,9 +728,14 @@ def _status_text(m: SupervisorStatus) -> str:
 
 def _query(args: argparse.Namespace, keys: Keys, config: BusConfig) -> int:
     with ZenohBus(config) as bus:
-        replies = bus.query(
-            keys.supervisor_query(args.cmd), timeout_s=args.timeout_s, expect=SupervisorStatus
-        )
+        # A fresh session learns of the supervisor's queryables a moment after it
+        # connects: wait for its liveliness token, then ask until it answers.
+        deadline = time.monotonic() + args.timeout_s
+        bus.wait_alive(keys.alive("commander", COMMANDER), args.timeout_s)
+        replies: list[SupervisorStatus] = []
+        while not replies and time.monotonic() < deadline:
+            remaining = max(0.05, min(0.5, deadline - time.monotonic()))
+            replies = bus.query(keys.supervisor_query(args.cmd), timeout_s=remaining, expect=SupervisorStatus)
     if not replies:
         print(f"clipfix-supervisor: no supervisor answered on cell {keys.cell}", file=sys.stderr)
         return 1
