@@ -1,0 +1,22 @@
+"""The sweep's scenes: the shipped board with every fixture at one unseen offset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from services.bench_sweep import scene_with_dz
+from sim.scene import Scene, load_scene
+
+
+@pytest.mark.parametrize("dz_m", [-0.01, 0.0, 0.005])
+def test_every_fixture_gets_the_offset_and_nothing_else_changes(tmp_path: Path, dz_m: float) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text(scene_with_dz(dz_m))
+    scene, default = load_scene(path), Scene()
+    assert [f.dz_m for f in scene.fixtures] == [pytest.approx(dz_m)] * len(default.fixtures)
+    assert [(f.name, f.clip, f.xy_m, f.yaw_deg) for f in scene.fixtures] == [
+        (f.name, f.clip, f.xy_m, f.yaw_deg) for f in default.fixtures
+    ]
+    assert scene.cable == default.cable and scene.board == default.board
