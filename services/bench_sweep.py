@@ -50,7 +50,12 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             except json.JSONDecodeError:
                 result = {"fixtures": [], "error": p.stderr[-2000:]}
             keep = ("fixture", "clip", "iterations", "outcome", "truth")
-            fixtures = [{k: f.get(k) for k in keep} for f in result.get("fixtures", [])]
+            fixtures = [
+                {**{k: f.get(k) for k in keep}, "attempts": [
+                    (a["zeta"], a["height_mm"], a["F_push_n"], a["vertical_ratio"]) for a in f.get("attempts", [])
+                ]}
+                for f in result.get("fixtures", [])
+            ]  # fmt: skip
             runs.append({"dz_mm": dz_mm, "exit_code": p.returncode, "fixtures": fixtures})
             print(f"dz {dz_mm:+.0f} mm: exit {p.returncode}", file=sys.stderr, flush=True)
     fixtures = [f for r in runs for f in r["fixtures"]]

@@ -55,7 +55,16 @@ from common.messages import (
 )
 from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
 from common.setpoints import mp_command
-from services.core.supervisor import Attempt, Outcome, Ranges, ResampleRule, sample, update
+from services.core.supervisor import (
+    DEFAULT_LIMITS,
+    MP,
+    Attempt,
+    Outcome,
+    Ranges,
+    ResampleRule,
+    sample,
+    update,
+)
 from services.core.tracking import (
     Frame,
     PlanError,
@@ -76,10 +85,10 @@ COMMANDER = "supervisor"
 START_TIMEOUT_S = 60.0
 APPROACH_SETTLE_S = 0.4
 STRETCH_S = 0.3
-CONTACT_TIME_LIMIT_S = 3.0
-CONTACT_TRAVEL_LIMIT_M = 0.08  # past the clip: the cable went over it
+CONTACT_TIME_LIMIT_S = DEFAULT_LIMITS[MP.CONTACT].time_s
+CONTACT_TRAVEL_LIMIT_M = DEFAULT_LIMITS[MP.CONTACT].displacement_m
 PAUSE_MIN_S = 0.3
-PAUSE_MAX_S = 2.0
+PAUSE_MAX_S = DEFAULT_LIMITS[MP.PAUSE].time_s
 STILL_M_S = 0.002
 SETTLED_FOR_S = 0.1  # baseline: the contact MP ends once the hands were still this long
 INSERTION_EXTRA_S = 0.5

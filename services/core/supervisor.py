@@ -19,15 +19,17 @@ failed attempt the ranges move by the anomaly:
 - missed contact: the opening is below the height tried: the height range's
   top moves to ``h - step``; if that leaves less than ``min_width`` the range
   is shifted down by ``shift``;
-- entry blockage: the force record tells which was at fault. Pressed against
-  the base below the opening, the cable loads the hands vertically as well:
-  ``|f_z / f_c|`` at the end of the insertion was 0.014-0.043 on the catalogue's
-  clips, against 0.003-0.008 when the push was merely too weak for the
-  fingers (measured in this cell; the hands' travel tells nothing, the bowed
-  cable lets them travel either way). At or above ``base_vertical_ratio``
-  the height was too low: the height range's bottom moves to ``h + step``
-  (shifted up like a miss shifts down); below it the force range's bottom
-  moves to ``F + step_f``, clipped to ``F_max``;
+- entry blockage: the force record tells which was at fault. The height was
+  too low if the push was strong enough to open any clip of the catalogue
+  (``F_push >= strong_push_n``: their snap forces are 8.5-11.7 N), or if the
+  cable loaded the hands vertically as well (``|f_z / f_c| >=
+  base_vertical_ratio`` at the end of the insertion: 0.014-0.043 measured when
+  the base's edge held the cable 6 mm low, against 0.003-0.008 when the push
+  was merely too weak; a cable 10 mm low meets the base's vertical face and
+  shows 0.003-0.006, hence the first test). Then the height range's bottom
+  moves to ``h + step`` (shifted up like a miss shifts down); otherwise the
+  force range's bottom moves to ``F + step_f``, clipped to ``F_max``. (The
+  hands' travel tells nothing: the bowed cable lets them travel either way.)
 - overforce: the force range's top moves to ``F - step_f``.
 """
 
@@ -90,7 +92,8 @@ class MPLimits:
 DEFAULT_LIMITS: dict[MP, MPLimits] = {
     MP.APPROACH: MPLimits(5.0, 0.5),
     MP.STRETCH: MPLimits(1.0, 0.02),
-    MP.CONTACT: MPLimits(3.0, 0.08),
+    # Past the clip (rear wall at +10-14 mm, the hands start 20 mm in front): the cable went over.
+    MP.CONTACT: MPLimits(3.0, 0.05),
     MP.PAUSE: MPLimits(2.0, 0.02),
     MP.INSERTION: MPLimits(4.0, 0.06),
     MP.FIXED: MPLimits(1.0, 0.02),
@@ -164,9 +167,12 @@ class ResampleRule:
     step_f_n: float = 2.0
     F_max_n: float = 30.0
     base_vertical_ratio: float = 0.011
+    strong_push_n: float = 15.0
 
     def __post_init__(self) -> None:
-        for name in ("step_m", "shift_m", "min_width_m", "step_f_n", "F_max_n", "base_vertical_ratio"):
+        for name in (
+            "step_m", "shift_m", "min_width_m", "step_f_n", "F_max_n", "base_vertical_ratio", "strong_push_n"
+        ):  # fmt: skip
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise ConfigError(name, v, "must be finite and > 0")
@@ -202,7 +208,7 @@ def update(r: Ranges, a: Attempt, rule: ResampleRule) -> Ranges:
             lo = hi - rule.shift_m
         return replace(r, h_lo_m=lo, h_hi_m=hi)
     if o == Outcome.ENTRY_BLOCKAGE:
-        if abs(a.vertical_ratio) >= rule.base_vertical_ratio:
+        if a.F_push_n >= rule.strong_push_n or abs(a.vertical_ratio) >= rule.base_vertical_ratio:
             lo = a.height_m + rule.step_m
             hi = max(r.h_hi_m, lo + rule.min_width_m)
             if r.h_hi_m - lo < rule.min_width_m:

@@ -6,9 +6,11 @@ fixture k (its clip now holds the cable) to fixture k+1:
 
 1. the follower opens its gripper and lifts ``lift_m`` clear of the clips;
 2. the master backs off ``standoff_m`` in front of its clip, rises ``rise_m``,
-   travels to the same stand-off in front of fixture k+1 at ``+span/2`` along
-   its cable axis, and comes forward to the approach pose; the cable slides
-   through the clips already fixed behind it;
+   travels to the same stand-off in front of fixture k+1, ``overshoot_m``
+   beyond ``+span/2`` along its cable axis, and comes to the approach pose at
+   ``+span/2``; the cable slides through the clips already fixed behind it,
+   and the overshoot leaves that much slack behind the follower, so the
+   insertion's push does not pull against the clip fixed last;
 3. once the cable has settled, the vision shape gives the point ``span`` along
    the cable from the master's end; the follower goes above it, down onto it,
    closes, and carries it to its approach pose at ``-span/2``.
@@ -45,6 +47,7 @@ class TrackingConfig:
     standoff_m: float = 0.025
     rise_m: float = 0.01
     lift_m: float = 0.03
+    overshoot_m: float = 0.03
     hand_gap_m: float = 0.06
     fixture_gap_m: float = 0.018
     fixture_clear_z_m: float = 0.02
@@ -57,6 +60,7 @@ class TrackingConfig:
             "standoff_m",
             "rise_m",
             "lift_m",
+            "overshoot_m",
             "hand_gap_m",
             "fixture_gap_m",
             "fixture_clear_z_m",
@@ -113,7 +117,7 @@ def master_path(here: np.ndarray, frm: Frame, to: Frame, cfg: TrackingConfig) ->
     w1 = frm.origin + frm.rot @ back
     w2 = w1 + np.array([0.0, 0.0, cfg.rise_m])
     x = cfg.span_m / 2
-    w4 = to.to_world((x, -(cfg.approach_m + cfg.standoff_m), 0.0))
+    w4 = to.to_world((x + cfg.overshoot_m, -(cfg.approach_m + cfg.standoff_m), 0.0))
     w3 = w4 + np.array([0.0, 0.0, cfg.rise_m])
     w5 = to.to_world((x, -cfg.approach_m, 0.0))
     return [w1, w2, w3, w4, w5]

@@ -90,12 +90,17 @@ def test_a_missed_contact_moves_the_height_range_below_the_height_tried() -> Non
 
 
 def test_a_blockage_that_loaded_the_hands_vertically_raises_the_height_otherwise_the_force() -> None:
-    base = update(START, Attempt(-0.001, 18.0, (0, 1), vertical_ratio=-0.03), RULE)
+    base = update(START, Attempt(-0.001, 12.0, (0, 1), vertical_ratio=-0.03), RULE)
     assert base.h_lo_m == pytest.approx(-0.001 + RULE.step_m) and base.F_lo_n == START.F_lo_n
-    also_base = update(START, Attempt(-0.001, 18.0, (0, 1), vertical_ratio=+0.04), RULE)
+    also_base = update(START, Attempt(-0.001, 12.0, (0, 1), vertical_ratio=+0.04), RULE)
     assert also_base.h_lo_m == pytest.approx(-0.001 + RULE.step_m)
-    weak = update(START, Attempt(0.0, 18.0, (0, 1), vertical_ratio=0.005), RULE)
-    assert weak.F_lo_n == pytest.approx(18.0 + RULE.step_f_n) and weak.h_lo_m == START.h_lo_m
+    weak = update(START, Attempt(0.0, 12.0, (0, 1), vertical_ratio=0.005), RULE)
+    assert weak.F_lo_n == pytest.approx(12.0 + RULE.step_f_n) and weak.h_lo_m == START.h_lo_m
+
+
+def test_a_blockage_under_a_push_strong_enough_for_any_clip_raises_the_height() -> None:
+    r = update(START, Attempt(0.0, RULE.strong_push_n, (0, 1), vertical_ratio=0.004), RULE)
+    assert r.h_lo_m == pytest.approx(RULE.step_m) and r.F_lo_n == START.F_lo_n
 
 
 def test_an_overforce_lowers_the_force_range_and_a_success_changes_nothing() -> None:
@@ -126,6 +131,8 @@ def scripted_clip(dz_m: float, h_m: float, f_n: float) -> Attempt:
     rel = h_m - dz_m
     if rel > 0.006:
         return Attempt(h_m, f_n, (0,))
+    if rel < -0.006:  # far below: the base's vertical face, no vertical load
+        return Attempt(h_m, f_n, (0, 1), vertical_ratio=0.004)
     if rel < -0.002:
         return Attempt(h_m, f_n, (0, 1), vertical_ratio=-0.03)
     if f_n < 10.0:
