@@ -165,8 +165,12 @@ def test_a_run_past_its_time_limit_stops_everything_and_says_what_it_waited_for(
 
 
 def run_route(*args: str) -> tuple[int, dict, str]:
-    """Run a whole route with ``--json``; returns (exit code, the JSON on stdout, stderr)."""
-    argv = python_module("services.launch", "--fast", "--json", "--listen", f"tcp/127.0.0.1:{free_port()}")
+    """Run a whole route with ``--json``; returns (exit code, the JSON on stdout, stderr).
+
+    On the real-time clock, as a user runs it: a free-running sim would outpace a
+    supervisor slowed by a loaded machine.
+    """
+    argv = python_module("services.launch", "--json", "--listen", f"tcp/127.0.0.1:{free_port()}")
     proc = subprocess.Popen(
         [*argv, "--cell", CELL, *args],
         stdout=subprocess.PIPE,
@@ -188,6 +192,8 @@ def test_the_default_route_with_estimation_fixes_every_clip() -> None:
 
     assert result["mode"] == "estimation", err[-5000:]
     assert [f["outcome"] for f in result["fixtures"]] == ["success"] * 4, result
+    assert [f["truth"] for f in result["fixtures"]] == ["in pocket"] * 4, result  # the physics agrees
+    assert all(1 <= f["iterations"] <= 8 for f in result["fixtures"])
     assert result["success"] is True
     assert code == 0, err[-5000:]
     assert set(result["processes"]) == {"sim", "estimator", "vision", "supervisor"}
@@ -205,6 +211,7 @@ def test_the_default_route_without_estimation_shows_the_prior_skills_failures() 
         "P3": "entry blockage",
         "P4": "success",
     }, result
+    assert [f["iterations"] for f in result["fixtures"]] == [1] * 4  # the prior skill does not retry
     assert result["success"] is False
     assert code == 1, err[-5000:]
     assert "estimator" not in result["processes"]
