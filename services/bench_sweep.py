@@ -34,6 +34,11 @@ def scene_with_dz(dz_m: float) -> str:
     return "\n".join(out) + "\n"
 
 
+def _attempt(a: dict[str, Any]) -> list[Any]:
+    """One iteration, short: zeta, height [mm], F_push [N], |f_z / f_c|."""
+    return [a["zeta"], a["height_mm"], a["F_push_n"], a["vertical_ratio"]]
+
+
 def run(args: argparse.Namespace) -> dict[str, Any]:
     runs: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="clipfix-sweep-") as tmp:
@@ -51,15 +56,14 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 result = {"fixtures": [], "error": p.stderr[-2000:]}
             keep = ("fixture", "clip", "iterations", "outcome", "truth")
             fixtures = [
-                {**{k: f.get(k) for k in keep}, "attempts": [
-                    (a["zeta"], a["height_mm"], a["F_push_n"], a["vertical_ratio"]) for a in f.get("attempts", [])
-                ]}
+                {**{k: f.get(k) for k in keep}, "attempts": [_attempt(a) for a in f.get("attempts", [])]}
                 for f in result.get("fixtures", [])
-            ]  # fmt: skip
+            ]
             runs.append({"dz_mm": dz_mm, "exit_code": p.returncode, "fixtures": fixtures})
             print(f"dz {dz_mm:+.0f} mm: exit {p.returncode}", file=sys.stderr, flush=True)
     fixtures = [f for r in runs for f in r["fixtures"]]
-    ok = [f for f in fixtures if f["outcome"] == "success"]
+    # A success counts only where the physics agrees (ground truth: in the pocket).
+    ok = [f for f in fixtures if f["outcome"] == "success" and f["truth"] == "in pocket"]
     mean_iter = sum(f["iterations"] for f in fixtures) / len(fixtures) if fixtures else float("nan")
     expected = sum(4 for _ in runs)
     return {

@@ -34,7 +34,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -62,6 +62,7 @@ from services.core.supervisor import (
     Outcome,
     Ranges,
     ResampleRule,
+    passed_clip,
     sample,
     update,
 )
@@ -95,6 +96,7 @@ INSERTION_EXTRA_S = 0.5
 FIXED_S = 0.3
 RETREAT_TIMEOUT_S = 10.0
 ARRIVED_M = 0.004
+HALF_SPAN_MIN_M, HALF_SPAN_MAX_M = 0.04, 0.09  # what the stretched segment may measure
 FORCE_RECORD_SAMPLES = 200  # polls (~1 ms each) at the end of the insertion
 TRACK_SPEED_M_S = 0.05  # shape tracking: hand speed along its path
 TRACK_PERIOD_S = 0.02  # shape tracking: one set-point every 20 ms of sim time
@@ -134,6 +136,13 @@ class Link:
     watch_clip: str = ""
     seen: dict[str, bool] = field(default_factory=dict)  # truth flags of watch_clip since reset
     grasp_failed: bool = False
+    peaks: dict[str, float] = field(default_factory=dict)  # truth: largest cable force per clip
+
+    def take_peaks(self) -> dict[str, float]:
+        """Each clip's largest cable force since the last call (truth, for the log)."""
+        with self.lock:
+            out, self.peaks = self.peaks, {}
+        return out
 
     def on_state(self, m: ArmState) -> None:
         with self.lock:
@@ -160,6 +169,8 @@ class Link:
 
     def on_truth(self, m: ClipTruth) -> None:
         with self.lock:
+            for name, f in zip(m.clips, m.force_n, strict=True):
+                self.peaks[name] = max(self.peaks.get(name, 0.0), float(f))
             if self.watch_clip not in m.clips:
                 return
             i = m.clips.index(self.watch_clip)
@@ -257,6 +268,7 @@ class FixtureResult:
                     "diagnosis": a.outcome.value if a.zeta else "not estimated",
                     "insertion_travel_mm": round(a.insertion_travel_m * 1e3, 2),
                     "vertical_ratio": round(a.vertical_ratio, 4),
+                    "passed_clip": a.passed_clip,
                 }
                 for a in self.attempts
             ],
@@ -306,6 +318,7 @@ class Supervisor:
         self.abort_requested = threading.Event()
         self.frame = self.frames[scene.cable.start_fixture]
         self.mp_id = 0
+        self._hold_y = 0.0  # the hands' mean object-frame y when "fixed" was last sent
         self._send_lock = threading.Lock()
         self._status_lock = threading.Lock()
         self._status_seq = 0
@@ -424,8 +437,20 @@ class Supervisor:
             approach_m=self.base.approach_m,
         )
 
+    def _taut(self, p: SkillParams) -> SkillParams:
+        """After the stretch: hold the span the hands stretched the segment to.
+
+        The follower's grasp lands within a vertex of ``span_m`` along the cable,
+        so the later MPs keep the stretched distance instead of pushing the
+        hands back to the nominal one (which would leave the segment slack).
+        """
+        h = self.link.hands(self.frame)
+        half = (h["right"][0] - h["left"][0]) / 2
+        return replace(p, half_span_m=float(np.clip(half, HALF_SPAN_MIN_M, HALF_SPAN_MAX_M)))
+
     def _fixed(self, p: SkillParams, n: int) -> None:
         hold = {a: v[1] for a, v in self.link.hands(self.frame).items()}
+        self._hold_y = float(np.mean(list(hold.values())))
         self._send("fixed", p, n, hold_y_m=hold)
 
     def attempt(self, n: int, height_m: float, F_push_n: float, iteration: int = 1) -> Attempt:
@@ -440,6 +465,7 @@ class Supervisor:
         self._wait(APPROACH_SETTLE_S)
         self._send("stretch", p, n)
         self._wait(STRETCH_S)
+        p = self._taut(p)
         y0 = self._mean_y()
         contact = Reaction(n, lambda z: z == (0, 1), lambda: self._send("pause", p, n))
         self.link.arm(contact)
@@ -450,6 +476,7 @@ class Supervisor:
         self.link.arm(None)
         travel = 0.0
         ratio = 0.0
+        passed = False
         if contact.fired:
             t0 = self.link.sim_time()
             self._until(
@@ -474,12 +501,23 @@ class Supervisor:
             ratio = fz / fc if abs(fc) > 1e-6 else 0.0
             if not detach.fired:
                 self._fixed(p, n)
+            else:
+                spec = self.scene.fixture(self.frame.name).spec
+                radius = self.scene.cable.cable.radius_m
+                passed = passed_clip(self._hold_y, spec.rear_wall_y_m, radius)
+                beyond = self._hold_y - (spec.rear_wall_y_m + radius)
+                logger.info(
+                    "detachment with the hands %.1f mm %s the rear wall%s", abs(beyond) * 1e3,
+                    "past" if beyond > 0 else "short of", ": the cable went over the clip" if passed else "",
+                )  # fmt: skip
         else:
             self._fixed(p, n)
         self._wait(FIXED_S)
         zeta = self.link.zeta(n)
         self._set(zeta=zeta)
-        a = Attempt(height_m, F_push_n, zeta, insertion_travel_m=travel, vertical_ratio=ratio)
+        a = Attempt(
+            height_m, F_push_n, zeta, insertion_travel_m=travel, vertical_ratio=ratio, passed_clip=passed
+        )
         if a.outcome != Outcome.SUCCESS:
             self._retreat(p, n)
         return a
@@ -493,6 +531,7 @@ class Supervisor:
         self._wait(APPROACH_SETTLE_S)
         self._send("stretch", p, n)
         self._wait(STRETCH_S)
+        p = self._taut(p)
         y0 = self._mean_y()
         self._send("contact", p, n)
         still_since: list[float | None] = [None]
@@ -539,7 +578,9 @@ class Supervisor:
             h, f = sample(r, self.rng)
             a = self.attempt(first_attempt + i, h, f, iteration=i + 1)
             attempts.append(a)
-            logger.info("%s attempt %d: zeta %s -> %s", name, i + 1, list(a.zeta), a.outcome.value)
+            peaks = ", ".join(f"{k} {v:.1f} N" for k, v in sorted(self.link.take_peaks().items()))
+            logger.info("%s attempt %d: zeta %s -> %s (truth, peak clip forces: %s)",
+                        name, i + 1, list(a.zeta), a.outcome.value, peaks)  # fmt: skip
             if a.outcome == Outcome.SUCCESS:
                 return FixtureResult(name, clip, attempts, "success", self.link.truth_label())
             r = update(r, a, self.rule)

@@ -10,7 +10,14 @@ end the attempt, whose outcome is read from zeta.
 
 Diagnosis (the paper's table): ``[0, 1, 0]`` success; ``[0]`` missed contact
 (hand too high); ``[0, 1]`` at the limit entry blockage (too low, or the push
-too weak for the clip); ``[0, 1, 0, 1]`` overforce (push too strong).
+too weak for the clip); ``[0, 1, 0, 1]`` overforce (push too strong). The
+insertion's displacement limit adds one case: a detachment that comes with the
+hands already past the clip's rear wall (by more than the cable's radius plus
+``PASSED_CLIP_MARGIN_M``) cannot have put the held segment into the pocket, so
+it is a missed contact whatever zeta says. (On the route this happens when the
+hands pass over a clip and the cable drags through the clip fixed last: a
+contact and a release, but not this clip's. Measured: true detachments come
+with the hands 5-14 mm short of the wall, this one 27 mm past it.)
 
 Re-sampling (Algorithm 1's ``SampleParam``): the hand height ``x_h^z`` and
 ``F_push`` are drawn from uniform ranges with a seeded generator; after each
@@ -42,6 +49,13 @@ from enum import StrEnum
 import numpy as np
 
 from common.errors import ConfigError
+
+PASSED_CLIP_MARGIN_M = 0.005
+
+
+def passed_clip(hands_y_m: float, rear_wall_y_m: float, cable_radius_m: float) -> bool:
+    """Were the hands (object-frame y) past the clip's rear wall, so the cable cannot be in it?"""
+    return hands_y_m > rear_wall_y_m + cable_radius_m + PASSED_CLIP_MARGIN_M
 
 
 class MP(StrEnum):
@@ -187,9 +201,13 @@ class Attempt:
     zeta: tuple[int, ...]
     insertion_travel_m: float = 0.0  # hands' travel along y during the insertion MP
     vertical_ratio: float = 0.0  # |f_z / f_c| of the arms' estimate at the end of the insertion
+    passed_clip: bool = False  # the hands were past the clip's rear wall at the detachment
 
     @property
     def outcome(self) -> Outcome:
+        """The diagnosis of zeta; a detachment with the hands past the clip is a miss."""
+        if self.passed_clip:
+            return Outcome.MISSED_CONTACT
         return diagnose(self.zeta)
 
 

@@ -47,7 +47,7 @@ class TrackingConfig:
     standoff_m: float = 0.025
     rise_m: float = 0.01
     lift_m: float = 0.03
-    overshoot_m: float = 0.03
+    overshoot_m: float = 0.05
     hand_gap_m: float = 0.06
     fixture_gap_m: float = 0.018
     fixture_clear_z_m: float = 0.02

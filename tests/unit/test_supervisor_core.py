@@ -17,6 +17,7 @@ from services.core.supervisor import (
     diagnose,
     limit_event,
     next_mp,
+    passed_clip,
     sample,
     update,
 )
@@ -155,3 +156,12 @@ def test_the_rule_finds_every_offset_within_ten_millimetres_within_4_iterations_
         else:
             pytest.fail(f"dz={dz * 1e3:+.0f} mm not found in {MAX_ITERATIONS} iterations")
     assert np.mean(counts) <= MEAN_ITERATIONS_BOUND, counts
+
+
+def test_a_detachment_with_the_hands_past_the_clip_is_a_missed_contact() -> None:
+    wall, r = 0.012, 0.004
+    assert not passed_clip(wall + r, wall, r)  # pressing the wall: still the clip's business
+    assert passed_clip(wall + r + 0.0271, wall, r)  # 27 mm past, as measured on the route
+    a = Attempt(0.0, 18.0, (0, 1, 0), passed_clip=True)
+    assert a.outcome is Outcome.MISSED_CONTACT
+    assert update(START, a, RULE).h_hi_m < START.h_hi_m  # and the height goes down, as after a miss
