@@ -37,6 +37,9 @@ failed attempt the ranges move by the anomaly:
   moves to ``h + step`` (shifted up like a miss shifts down); otherwise the
   force range's bottom moves to ``F + step_f``, clipped to ``F_max``. (The
   hands' travel tells nothing: the bowed cable lets them travel either way.)
+  But a blockage with no room left between it and a height that already
+  missed (``h + step + min_width > h_miss - step``) was a stop from above, on
+  a U clip's far finger: the range moves below the blockage instead;
 - overforce: the force range's top moves to ``F - step_f``.
 """
 
@@ -160,6 +163,7 @@ class Ranges:
     h_hi_m: float
     F_lo_n: float
     F_hi_n: float
+    h_miss_m: float = math.inf  # the lowest height that missed so far: the opening is below it
 
     def __post_init__(self) -> None:
         for name in ("h_lo_m", "h_hi_m", "F_lo_n", "F_hi_n"):
@@ -224,10 +228,16 @@ def update(r: Ranges, a: Attempt, rule: ResampleRule) -> Ranges:
         lo = min(r.h_lo_m, hi - rule.min_width_m)
         if hi - r.h_lo_m < rule.min_width_m:
             lo = hi - rule.shift_m
-        return replace(r, h_lo_m=lo, h_hi_m=hi)
+        return replace(r, h_lo_m=lo, h_hi_m=hi, h_miss_m=min(r.h_miss_m, a.height_m))
     if o == Outcome.ENTRY_BLOCKAGE:
         if a.F_push_n >= rule.strong_push_n or abs(a.vertical_ratio) >= rule.base_vertical_ratio:
             lo = a.height_m + rule.step_m
+            if lo + rule.min_width_m > r.h_miss_m - rule.step_m:
+                # No room between this blockage and a height that missed: the
+                # cable was stopped from above (a U clip's far finger), the
+                # opening is below.
+                hi = a.height_m - rule.step_m
+                return replace(r, h_lo_m=hi - rule.shift_m, h_hi_m=hi)
             hi = max(r.h_hi_m, lo + rule.min_width_m)
             if r.h_hi_m - lo < rule.min_width_m:
                 hi = lo + rule.shift_m

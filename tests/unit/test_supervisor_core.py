@@ -165,3 +165,38 @@ def test_a_detachment_with_the_hands_past_the_clip_is_a_missed_contact() -> None
     a = Attempt(0.0, 18.0, (0, 1, 0), passed_clip=True)
     assert a.outcome is Outcome.MISSED_CONTACT
     assert update(START, a, RULE).h_hi_m < START.h_hi_m  # and the height goes down, as after a miss
+
+
+def scripted_u_clip(dz_m: float, h_m: float, f_n: float) -> Attempt:
+    """A U clip as measured on the route: its far finger stops a cable 4-6 mm too high."""
+    rel = h_m - dz_m
+    if rel > 0.006:
+        return Attempt(h_m, f_n, (0,))
+    if rel > 0.004:
+        return Attempt(h_m, f_n, (0, 1), vertical_ratio=0.012)
+    if rel < -0.002:
+        return Attempt(h_m, f_n, (0, 1), vertical_ratio=-0.03)
+    return Attempt(h_m, f_n, (0, 1, 0))
+
+
+def test_a_blockage_just_below_a_miss_sends_the_search_below_the_blockage() -> None:
+    r = update(START, Attempt(0.003, 18.0, (0,)), RULE)  # missed at +3 mm
+    r = update(r, Attempt(0.0015, 18.0, (0, 1), vertical_ratio=0.012), RULE)  # blocked at +1.5 mm
+    assert r.h_hi_m == pytest.approx(0.0015 - RULE.step_m) and r.h_lo_m < r.h_hi_m
+
+
+def test_the_rule_finds_a_u_clip_at_every_offset_despite_its_far_finger() -> None:
+    rng = np.random.default_rng(11)
+    counts = []
+    for dz in np.linspace(-0.010, 0.010, 21):
+        r = START
+        for it in range(1, MAX_ITERATIONS + 1):
+            h, f = sample(r, rng)
+            a = scripted_u_clip(float(dz), h, f)
+            if a.outcome is Outcome.SUCCESS:
+                counts.append(it)
+                break
+            r = update(r, a, RULE)
+        else:
+            pytest.fail(f"dz={dz * 1e3:+.0f} mm not found in {MAX_ITERATIONS} iterations")
+    assert np.mean(counts) <= MEAN_ITERATIONS_BOUND, counts
