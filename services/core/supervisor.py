@@ -39,7 +39,8 @@ failed attempt the ranges move by the anomaly:
   hands' travel tells nothing: the bowed cable lets them travel either way.)
   But a blockage with no room left between it and a height that already
   missed (``h + step + min_width > h_miss - step``) was a stop from above, on
-  a U clip's far finger: the range moves below the blockage instead;
+  the far end of a finger (U1 and C1 show one 4-6 mm too high): the range
+  moves below the blockage instead;
 - overforce: the force range's top moves to ``F - step_f``.
 """
 
@@ -234,8 +235,8 @@ def update(r: Ranges, a: Attempt, rule: ResampleRule) -> Ranges:
             lo = a.height_m + rule.step_m
             if lo + rule.min_width_m > r.h_miss_m - rule.step_m:
                 # No room between this blockage and a height that missed: the
-                # cable was stopped from above (a U clip's far finger), the
-                # opening is below.
+                # cable was stopped from above (the far end of a finger: seen
+                # at U1 and C1 4-6 mm too high), the opening is below.
                 hi = a.height_m - rule.step_m
                 return replace(r, h_lo_m=hi - rule.shift_m, h_hi_m=hi)
             hi = max(r.h_hi_m, lo + rule.min_width_m)

@@ -8,9 +8,11 @@ fixture k (its clip now holds the cable) to fixture k+1:
 2. the master backs off ``standoff_m`` in front of its clip, rises ``rise_m``,
    travels to the same stand-off in front of fixture k+1, ``overshoot_m``
    beyond ``+span/2`` along its cable axis, and comes to the approach pose at
-   ``+span/2``; the cable slides through the clips already fixed behind it,
-   and the overshoot leaves that much slack behind the follower, so the
-   insertion's push does not pull against the clip fixed last;
+   ``+span/2``; the cable slides through the clips already fixed behind it.
+   An overshoot leaves that much slack behind the follower; it is off by
+   default, since on this board 3-5 cm of slack made later iterations at C3
+   (P3) erratic (the dz sweep), and the pull on the clip fixed last is
+   handled by the passed-the-clip test of ``services.core.supervisor``;
 3. once the cable has settled, the vision shape gives the point ``span`` along
    the cable from the master's end; the follower goes above it, down onto it,
    closes, and carries it to its approach pose at ``-span/2``.
@@ -47,7 +49,7 @@ class TrackingConfig:
     standoff_m: float = 0.025
     rise_m: float = 0.01
     lift_m: float = 0.03
-    overshoot_m: float = 0.05
+    overshoot_m: float = 0.0
     hand_gap_m: float = 0.06
     fixture_gap_m: float = 0.018
     fixture_clear_z_m: float = 0.02
