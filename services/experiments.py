@@ -50,7 +50,8 @@ def _scene(s: Setting) -> Scene:
     return Scene(
         name="detect",
         fixtures=(Fixture("T", s.clip, xy, yaw_deg=yaw),),
-        cable=CableSetup(variant=s.cable, start_fixture="T"),
+        # The held segment alone at 1 cm a segment, as the physics tests use it.
+        cable=CableSetup(variant=s.cable, length_m=0.12, segments=12, span_m=0.12, start_fixture="T"),
     )
 
 
