@@ -22,7 +22,9 @@ RUN_TIMEOUT_S = 240.0
 def test_the_supervisor_corrects_the_unseen_offset_until_zeta_is_0_1_0(
     sim_factory, bus_to, fixture: str, first_anomaly: tuple[int, ...]
 ) -> None:
-    cell = sim_factory("--start-fixture", fixture, "--clock", "free")
+    # The real-time clock: a free-running sim outpaces a supervisor on a loaded
+    # machine, and a late "fixed" pushes the cable on through the pocket.
+    cell = sim_factory("--start-fixture", fixture)
     bus = bus_to(cell)
     est = spawn(
         "estimator",
