@@ -68,7 +68,8 @@ class EstimatorNode:
         self._status_seq = 0
         self._event_seq = 0
         self._pub_ind = bus.publisher(keys.estimator_indicators(), express=True)
-        self._pub_evt = bus.publisher(keys.estimator_events(), drop=False)
+        # Express: the supervisor switches MPs on these.
+        self._pub_evt = bus.publisher(keys.estimator_events(), express=True, drop=False)
         self._pub_status = bus.publisher(keys.estimator_status(), drop=False)
         self._subs = [
             bus.subscribe(keys.arm_state_all(), self._on_state, expect=ArmState),
