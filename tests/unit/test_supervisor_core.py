@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
@@ -141,20 +143,26 @@ def scripted_clip(dz_m: float, h_m: float, f_n: float) -> Attempt:
     return Attempt(h_m, f_n, (0, 1, 0))
 
 
-def test_the_rule_finds_every_offset_within_ten_millimetres_within_4_iterations_on_average() -> None:
-    rng = np.random.default_rng(7)
+def iterations_to_fix(clip: Callable[[float, float, float], Attempt], seed: int) -> list[int]:
+    """Iterations the rule needs against ``clip`` at every offset in ±10 mm (fails if any runs out)."""
+    rng = np.random.default_rng(seed)
     counts = []
     for dz in np.linspace(-0.010, 0.010, 21):
         r = START
         for it in range(1, MAX_ITERATIONS + 1):
             h, f = sample(r, rng)
-            a = scripted_clip(float(dz), h, f)
+            a = clip(float(dz), h, f)
             if a.outcome is Outcome.SUCCESS:
                 counts.append(it)
                 break
             r = update(r, a, RULE)
         else:
             pytest.fail(f"dz={dz * 1e3:+.0f} mm not found in {MAX_ITERATIONS} iterations")
+    return counts
+
+
+def test_the_rule_finds_every_offset_within_ten_millimetres_within_4_iterations_on_average() -> None:
+    counts = iterations_to_fix(scripted_clip, seed=7)
     assert np.mean(counts) <= MEAN_ITERATIONS_BOUND, counts
 
 
@@ -186,17 +194,5 @@ def test_a_blockage_just_below_a_miss_sends_the_search_below_the_blockage() -> N
 
 
 def test_the_rule_finds_a_u_clip_at_every_offset_despite_its_far_finger() -> None:
-    rng = np.random.default_rng(11)
-    counts = []
-    for dz in np.linspace(-0.010, 0.010, 21):
-        r = START
-        for it in range(1, MAX_ITERATIONS + 1):
-            h, f = sample(r, rng)
-            a = scripted_u_clip(float(dz), h, f)
-            if a.outcome is Outcome.SUCCESS:
-                counts.append(it)
-                break
-            r = update(r, a, RULE)
-        else:
-            pytest.fail(f"dz={dz * 1e3:+.0f} mm not found in {MAX_ITERATIONS} iterations")
+    counts = iterations_to_fix(scripted_u_clip, seed=11)
     assert np.mean(counts) <= MEAN_ITERATIONS_BOUND, counts
