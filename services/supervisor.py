@@ -379,26 +379,31 @@ class Supervisor:
         return self.status_message()
 
     # ------------------------------------------------------------ plumbing
+    def _next_context(self, mp: str, attempt: int) -> int:
+        """Take the next mp_id and publish its MPContext (hold ``_send_lock``)."""
+        self.mp_id += 1
+        frame = self.frame
+        self._ctx.put(
+            MPContext(
+                stamp_ns=int(self.link.sim_time() * 1e9),
+                seq=self.mp_id,
+                commander=COMMANDER,
+                mp_id=self.mp_id,
+                mp_name=mp,
+                attempt=attempt,
+                fixture=frame.name,
+                frame_pos_m=np.array(frame.pos_m),
+                frame_quat_wxyz=np.array(frame.quat_wxyz),
+                wall_ns=time.monotonic_ns(),
+            )
+        )
+        return self.mp_id
+
     def _send(self, mp: str, p: SkillParams, attempt: int, **kw: object) -> None:
         """Publish the MP's context, then both arms' set-points (any thread)."""
         with self._send_lock:
-            self.mp_id += 1
-            mp_id = self.mp_id
+            mp_id = self._next_context(mp, attempt)
             frame = self.frame
-            self._ctx.put(
-                MPContext(
-                    stamp_ns=int(self.link.sim_time() * 1e9),
-                    seq=mp_id,
-                    commander=COMMANDER,
-                    mp_id=mp_id,
-                    mp_name=mp,
-                    attempt=attempt,
-                    fixture=frame.name,
-                    frame_pos_m=np.array(frame.pos_m),
-                    frame_quat_wxyz=np.array(frame.quat_wxyz),
-                    wall_ns=time.monotonic_ns(),
-                )
-            )
             for c in set_points(mp, frame, p, commander=COMMANDER, mp_id=mp_id, **kw):  # type: ignore[arg-type]
                 self._cmd[c.arm].put(c)
         self._set(mp=mp, zeta=self.link.zeta(attempt) if self.estimation else ())
@@ -437,6 +442,14 @@ class Supervisor:
             approach_m=self.base.approach_m,
         )
 
+    def _approach_and_stretch(self, p: SkillParams, n: int) -> SkillParams:
+        """The first two MPs of every attempt; returns ``p`` with the span the stretch reached."""
+        self._send("approach", p, n)
+        self._wait(APPROACH_SETTLE_S)
+        self._send("stretch", p, n)
+        self._wait(STRETCH_S)
+        return self._taut(p)
+
     def _taut(self, p: SkillParams) -> SkillParams:
         """After the stretch: hold the span the hands stretched the segment to.
 
@@ -459,13 +472,8 @@ class Supervisor:
         ``n`` is the attempt id the estimator keys zeta by (unique over the
         route); ``iteration`` counts the attempts at this fixture.
         """
-        p = self._params(height_m, F_push_n)
         self._set(iteration=iteration, height_m=height_m, F_push_n=F_push_n, zeta=(0,), mp="")
-        self._send("approach", p, n)
-        self._wait(APPROACH_SETTLE_S)
-        self._send("stretch", p, n)
-        self._wait(STRETCH_S)
-        p = self._taut(p)
+        p = self._approach_and_stretch(self._params(height_m, F_push_n), n)
         y0 = self._mean_y()
         contact = Reaction(n, lambda z: z == (0, 1), lambda: self._send("pause", p, n))
         self.link.arm(contact)
@@ -524,14 +532,8 @@ class Supervisor:
 
     def baseline_attempt(self, n: int) -> Attempt:
         """The prior skill: velocity-ended contact, scheduled push, nominal parameters."""
-        p = NOMINAL
-        p = self._params(p.height_m, p.F_push_n)
-        self._set(iteration=1, height_m=p.height_m, F_push_n=p.F_push_n, zeta=(), mp="")
-        self._send("approach", p, n)
-        self._wait(APPROACH_SETTLE_S)
-        self._send("stretch", p, n)
-        self._wait(STRETCH_S)
-        p = self._taut(p)
+        self._set(iteration=1, height_m=NOMINAL.height_m, F_push_n=NOMINAL.F_push_n, zeta=(), mp="")
+        p = self._approach_and_stretch(self._params(NOMINAL.height_m, NOMINAL.F_push_n), n)
         y0 = self._mean_y()
         self._send("contact", p, n)
         still_since: list[float | None] = [None]
@@ -601,16 +603,7 @@ class Supervisor:
         self._set(mp="track")
         for target in interpolate(start, waypoints, step):
             with self._send_lock:
-                self.mp_id += 1
-                mp_id = self.mp_id
-                self._ctx.put(
-                    MPContext(
-                        stamp_ns=int(self.link.sim_time() * 1e9), seq=mp_id, commander=COMMANDER,
-                        mp_id=mp_id, mp_name="track", attempt=0, fixture=frame.name,
-                        frame_pos_m=np.array(frame.pos_m), frame_quat_wxyz=np.array(frame.quat_wxyz),
-                        wall_ns=time.monotonic_ns(),
-                    )
-                )  # fmt: skip
+                mp_id = self._next_context("track", 0)
                 self._cmd[arm].put(
                     mp_command(
                         arm=arm, commander=COMMANDER, mp_id=mp_id, mp_name="track",
