@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -22,6 +21,7 @@ import numpy as np
 from common.bus import BusConfig, ZenohBus, add_bus_arguments
 from common.keys import Keys
 from services.bench_system import DEFAULT_FIXTURES, MATCH_WINDOW_MS, RUN_TIMEOUT_S
+from services.processes import free_port
 from sim.physics import Cell
 from sim.runner import CellRunner
 from sim.scene import load_scene
@@ -30,12 +30,6 @@ BENCH_CELL = "bench"
 TARGET_FREE_RTF = 4.0
 TARGET_PACED_P99_MS = 1.1
 TARGET_LATE_FRACTION = 0.001
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _percentiles(us: np.ndarray) -> dict[str, float]:
