@@ -480,6 +480,9 @@ class ArmState(Message):
     wall_ns: int  # time.monotonic_ns() at publish, for latency [ns]
 
 
+DETECTORS = ("cci", "fc", "dfdt", "cusum")  # ours (CEI + CCI), the paper's two baselines, CUSUM
+
+
 @message("mp_command")
 class MPCommand(Message):
     """A manipulation-primitive set-point for one arm's Cartesian impedance controller.
@@ -508,7 +511,21 @@ class MPCommand(Message):
     profile_axis: int = scalar(bounds=(0, 2))  # object axis the profile acts on (0=x, 1=y, 2=z)
     profile_f_max_n: float  # profile force reached after profile_t_rise_s [N]
     profile_t_rise_s: float  # rise time of the profile [s]
+    # A trigger arms the set-point instead of applying it: the sim switches to
+    # it by itself at the first tick after the estimator's ``trigger_detector``
+    # reports ``trigger_zeta`` for ``trigger_attempt`` (a reflex; see sim/reflex.py).
+    trigger_detector: str = scalar(choices=("", *DETECTORS))  # "": apply at once
+    trigger_attempt: int  # the clip-fixing iteration whose event fires it (-1 with no trigger)
+    trigger_zeta: FloatArray = array(-1)  # the contact-state sequence that fires it, e.g. [0, 1]
     wall_ns: int  # time.monotonic_ns() at publish, for latency [ns]
+
+    def check(self) -> None:
+        if not self.trigger_detector:
+            if self.trigger_zeta.size:
+                raise self.invalid("trigger_zeta", "must be empty without a trigger_detector")
+            return
+        if not self.trigger_zeta.size or not np.isin(self.trigger_zeta, (0.0, 1.0)).all():
+            raise self.invalid("trigger_zeta", "a trigger needs a sequence of 0 and 1, e.g. [0, 1]")
 
 
 @message("gripper_command")
@@ -554,11 +571,12 @@ class SimStatus(Message):
     arm: str  # arm concerned ("" if none)
     field: str  # offending message field, e.g. "stiffness_n_m" ("" if none)
     message: str  # human-readable detail
+    mp_id: int  # the set-point concerned, e.g. a refused or a reflex-fired one (0 if none)
+    wall_ns: int  # time.monotonic_ns() when it happened, e.g. when a reflex was applied [ns]
 
 
 # --------------------------------------------------------------------------- estimator
 
-DETECTORS = ("cci", "fc", "dfdt", "cusum")  # ours (CEI + CCI), the paper's two baselines, CUSUM
 MP_PHASES = ("other", "contact", "pause", "insertion")
 
 

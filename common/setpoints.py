@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 
@@ -33,10 +34,18 @@ def mp_command(
     profile_f_max_n: float = 0.0,
     profile_t_rise_s: float = 1.0,
     target_quat_wxyz: Sequence[float] = HAND_DOWN_QUAT,
+    trigger_detector: str = "",
+    trigger_attempt: int = -1,
+    trigger_zeta: Sequence[int] = (),
     stamp_ns: int = 0,
     seq: int = 0,
 ) -> MPCommand:
-    """An MPCommand with the cell's usual defaults (stiff hold, hand pointing down)."""
+    """An MPCommand with the cell's usual defaults (stiff hold, hand pointing down).
+
+    With ``trigger_detector`` the set-point is armed, not applied: the sim
+    switches to it when that detector reports ``trigger_zeta`` for
+    ``trigger_attempt`` (see ``sim.reflex``).
+    """
     f = np.asarray
     return MPCommand(
         stamp_ns=stamp_ns,
@@ -58,5 +67,19 @@ def mp_command(
         profile_axis=int(profile_axis),
         profile_f_max_n=float(profile_f_max_n),
         profile_t_rise_s=float(profile_t_rise_s),
+        trigger_detector=trigger_detector,
+        trigger_attempt=int(trigger_attempt),
+        trigger_zeta=f(trigger_zeta, dtype=float),
+        wall_ns=time.monotonic_ns(),
+    )
+
+
+def armed(cmd: MPCommand, detector: str, attempt: int, zeta: Sequence[int]) -> MPCommand:
+    """``cmd`` armed to fire when ``detector`` reports ``zeta`` for ``attempt`` (``sim.reflex``)."""
+    return dataclasses.replace(
+        cmd,
+        trigger_detector=detector,
+        trigger_attempt=int(attempt),
+        trigger_zeta=np.asarray(zeta, dtype=float),
         wall_ns=time.monotonic_ns(),
     )

@@ -1,7 +1,9 @@
 """The simulator process: the robot side of an FCI split for the two Panda arms.
 
 It runs the arms' own 1 kHz loop (``sim.runner.CellRunner``), takes MP
-set-points and gripper commands from the bus, publishes each arm's state and
+set-points and gripper commands from the bus, holds the set-points armed with a
+trigger and switches to them itself on the estimator's contact events
+(``sim.reflex``), publishes each arm's state and
 the clips' ground truth every tick and the cable's true shape at ``shape_hz``
 of sim time (the vision stub's input), and enforces the cell's safety rules:
 refused commands are reported on the status key and leave the last valid
@@ -29,8 +31,18 @@ import numpy as np
 from common.bus import DEFAULT_ENDPOINT, Bus, BusConfig, Shutdown, ZenohBus, add_bus_arguments
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
-from common.messages import ArmState, CableShape, ClipTruth, GripperCommand, MPCommand, SimStatus
+from common.messages import (
+    ArmState,
+    CableShape,
+    ClipTruth,
+    ContactEvent,
+    GripperCommand,
+    MPCommand,
+    SimStatus,
+)
 from sim.physics import Cell
+from sim.reflex import Reflexes
+from sim.robot import Rejection
 from sim.runner import ArmSnapshot, CellRunner
 from sim.scene import load_scene
 
@@ -175,6 +187,11 @@ class SimServer:
             )
             for a in self.arms
         }
+        # The estimator's events fire the armed set-points (reflexes).
+        self._events_in = bus.queue(
+            keys.estimator_events(), maxlen=INBOX_DEPTH, keep_latest=False, expect=ContactEvent
+        )
+        self.reflexes = Reflexes()
         self._lock = threading.Lock()
         self._alive: set[str] = set()
         self._lost: deque[tuple[str, int]] = deque()
@@ -230,11 +247,17 @@ class SimServer:
 
     def _hold(self, arm: str, code: str, text: str) -> None:
         self.runner.hold(arm)
+        self.reflexes.disarm(arm)
         self.runner.controllers[arm].commander = ""
         self.status("warn", code, text, arm=arm)
 
     # ---------------------------------------------------------------- inputs
-    def _take_commands(self) -> None:
+    def _take_commands(self) -> tuple[list[MPCommand], int]:
+        """Apply this tick's commands, then fire the reflexes its events name.
+
+        Returns the reflexes applied and when (``monotonic_ns``): from here on
+        the tick's torques follow them.
+        """
         for arm in self.arms:
             for grip in self._grip_in[arm].drain():
                 if self.runner.grasp(arm, grip.grasp):
@@ -249,26 +272,52 @@ class SimServer:
                         f"sent to {arm} for {cmd.arm!r}",
                         arm=arm,
                         field="arm",
+                        mp_id=cmd.mp_id,
                     )
                     continue
-                problems = self.runner.command(cmd)
-                if problems:
-                    for p in problems:
-                        self.status(
-                            "error",
-                            "command_rejected",
-                            f"mp_id={cmd.mp_id}: {p.reason}",
-                            arm=arm,
-                            field=p.field,
-                        )
-                    continue
-                with self._lock:
-                    known = cmd.commander in self._alive
-                if not known and cmd.commander not in self._first_cmd_wall:
-                    self._first_cmd_wall[cmd.commander] = time.monotonic()
+                armed = bool(cmd.trigger_detector)
+                if not self._reject(cmd, self.runner.check(cmd) if armed else self.runner.command(cmd)):
+                    if armed:
+                        self.reflexes.arm(cmd)
+                    else:
+                        self.reflexes.disarm(arm)
+                    self._note_commander(cmd.commander)
+        fired = self.reflexes.fire(self._events_in.drain())
+        applied = [cmd for cmd in fired if not self._reject(cmd, self.runner.command(cmd))]
+        return applied, time.monotonic_ns()
+
+    def _reject(self, cmd: MPCommand, problems: list[Rejection]) -> bool:
+        """Report ``problems`` of ``cmd`` on the status key; True if there were any."""
+        for p in problems:
+            self.status(
+                "error",
+                "command_rejected",
+                f"mp_id={cmd.mp_id}: {p.reason}",
+                arm=cmd.arm,
+                field=p.field,
+                mp_id=cmd.mp_id,
+            )
+        return bool(problems)
+
+    def _note_commander(self, commander: str) -> None:
+        with self._lock:
+            known = commander in self._alive
+        if not known and commander not in self._first_cmd_wall:
+            self._first_cmd_wall[commander] = time.monotonic()
 
     # --------------------------------------------------------------- outputs
-    def status(self, level: str, code: str, text: str, *, arm: str = "", field: str = "") -> None:
+    def status(
+        self,
+        level: str,
+        code: str,
+        text: str,
+        *,
+        arm: str = "",
+        field: str = "",
+        mp_id: int = 0,
+        wall_ns: int | None = None,
+    ) -> None:
+        """Log and publish a ``SimStatus``; ``wall_ns`` defaults to now."""
         self._status_seq += 1
         log = logger.warning if level != "info" else logger.info
         log("%s %s%s: %s", code, arm, f".{field}" if field else "", text)
@@ -281,6 +330,8 @@ class SimServer:
                 arm=arm,
                 field=field,
                 message=text,
+                mp_id=mp_id,
+                wall_ns=time.monotonic_ns() if wall_ns is None else wall_ns,
             )
         )
 
@@ -351,10 +402,19 @@ class SimServer:
                 break
             start = time.perf_counter()
             self._check_commanders()
-            self._take_commands()
+            fired, applied_ns = self._take_commands()
             snaps = self.runner.tick()
             self._publish(snaps)
             done = time.perf_counter()
+            for cmd in fired:  # after the tick's state is out: the report must not delay it
+                self.status(
+                    "info",
+                    "reflex",
+                    f"mp_id={cmd.mp_id} {cmd.mp_name!r} fired",
+                    arm=cmd.arm,
+                    mp_id=cmd.mp_id,
+                    wall_ns=applied_ns,
+                )
             i = self._n % STATS_WINDOW_TICKS
             self._periods[i] = start - last_start
             self._work[i] = done - start

@@ -13,7 +13,7 @@ import numpy as np
 
 from common.messages import MPCommand
 from sim.physics import Cell
-from sim.robot import ArmController, Rejection
+from sim.robot import ArmController, Rejection, check_command
 
 # control_command_success_rate is taken over this many recent ticks, as
 # libfranka does over its last 100 commands.
@@ -63,6 +63,12 @@ class CellRunner:
             return [Rejection("arm", f"{cmd.arm!r} is not one of {sorted(self.controllers)}")]
         _, rot = self.cell.ee_pose(cmd.arm)
         return self.controllers[cmd.arm].accept(cmd, self.cell.time_s, rot)
+
+    def check(self, cmd: MPCommand) -> list[Rejection]:
+        """Why ``cmd`` would be refused (empty: it may be applied), applying nothing."""
+        if cmd.arm not in self.controllers:
+            return [Rejection("arm", f"{cmd.arm!r} is not one of {sorted(self.controllers)}")]
+        return check_command(cmd, self.controllers[cmd.arm].base_pos_m)
 
     def hold(self, arm: str) -> None:
         """Stop pushing and hold the current pose."""

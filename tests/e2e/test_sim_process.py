@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import signal
 import threading
 import time
@@ -10,8 +11,9 @@ import msgpack
 import numpy as np
 import pytest
 
-from common.messages import ArmState, ClipTruth, GripperCommand, SimStatus, encode
+from common.messages import ArmState, ClipTruth, ContactEvent, GripperCommand, SimStatus, encode
 from common.primitives import FixtureFrame, SkillParams, set_points
+from common.setpoints import armed
 from services.demo import run_demo
 from services.processes import python_module, spawn
 from sim.scene import Scene
@@ -133,6 +135,70 @@ def test_an_out_of_limit_command_is_refused_with_a_reason_and_the_last_set_point
     seq_after = c.latest("left").seq  # type: ignore[union-attr]
     wait_for(lambda: c.latest("left").seq > seq_after + 50, MESSAGE_TIMEOUT_S, "more state")  # type: ignore[union-attr]
     assert c.latest("left").mp_id == 5  # type: ignore[union-attr]
+
+
+def contact_event(attempt: int, zeta: list[int], detector: str = "cci") -> ContactEvent:
+    return ContactEvent(
+        stamp_ns=0, seq=0, mp_id=0, attempt=attempt, fixture="P1", detector=detector, state=zeta[-1],
+        zeta=np.array(zeta, float), zeta_t_s=np.zeros(len(zeta)), wall_ns=time.monotonic_ns(),
+    )  # fmt: skip
+
+
+def test_an_armed_set_point_waits_for_its_event_and_the_sim_switches_by_itself(sim_factory, bus_to) -> None:
+    cell = sim_factory("--clock", "free")
+    bus = bus_to(cell)
+    c = listen(bus, cell.keys)
+    bus.declare_alive(cell.keys.alive("commander", COMMANDER))
+    cmd = {a: bus.publisher(cell.keys.arm_command(a), drop=False) for a in ("left", "right")}
+    events = bus.publisher(cell.keys.estimator_events(), drop=False)
+    for sp in set_points("contact", frame_of("P1"), params(), commander=COMMANDER, mp_id=5):
+        cmd[sp.arm].put(sp)
+    for sp in set_points("pause", frame_of("P1"), params(), commander=COMMANDER, mp_id=6):
+        cmd[sp.arm].put(armed(sp, "cci", 2, (0, 1)))
+    in_force = lambda mp: all((s := c.latest(a)) is not None and s.mp_id == mp for a in ("left", "right"))  # noqa: E731
+    wait_for(lambda: in_force(5), MESSAGE_TIMEOUT_S, "mp 5 on both arms")
+    # Events that name another detector, attempt or sequence fire nothing.
+    for e in (contact_event(2, [0, 1], "fc"), contact_event(1, [0, 1]), contact_event(2, [0, 1, 0])):
+        events.put(e)
+    seq_after = c.latest("left").seq  # type: ignore[union-attr]
+    wait_for(lambda: c.latest("left").seq > seq_after + 100, MESSAGE_TIMEOUT_S, "more state")  # type: ignore[union-attr]
+    assert in_force(5) and "reflex" not in c.codes()
+    sent = contact_event(2, [0, 1])
+    events.put(sent)
+    wait_for(lambda: in_force(6), MESSAGE_TIMEOUT_S, "the reflex's mp 6 on both arms")
+    wait_for(lambda: c.codes().count("reflex") == 2, MESSAGE_TIMEOUT_S, "both arms' reflex reports")
+    with c.lock:
+        fired = [s for s in c.status if s.code == "reflex"]
+    assert sorted(s.arm for s in fired) == ["left", "right"]
+    assert all(s.mp_id == 6 and s.wall_ns > sent.wall_ns for s in fired)
+
+
+def test_a_set_point_without_trigger_disarms_and_a_bad_armed_one_is_refused_at_once(
+    sim_factory, bus_to
+) -> None:
+    cell = sim_factory("--clock", "free")
+    bus = bus_to(cell)
+    c = listen(bus, cell.keys)
+    bus.declare_alive(cell.keys.alive("commander", COMMANDER))
+    pub = bus.publisher(cell.keys.arm_command("left"), drop=False)
+    contact, pause = (
+        set_points(mp, frame_of("P1"), params(), commander=COMMANDER, mp_id=i)[0]
+        for mp, i in (("contact", 5), ("pause", 6))
+    )
+    bad = dataclasses.replace(pause, stiffness_n_m=np.full(3, 1e5))
+    pub.put(armed(bad, "cci", 1, (0, 1)))
+    wait_for(lambda: "command_rejected" in c.codes(), MESSAGE_TIMEOUT_S, "the armed command's refusal")
+    with c.lock:
+        rej = next(s for s in c.status if s.code == "command_rejected")
+    assert rej.field == "stiffness_n_m" and rej.mp_id == 6
+    pub.put(armed(pause, "cci", 1, (0, 1)))
+    pub.put(contact)  # no trigger: applied, and the MP the reflex guarded is over
+    wait_for(lambda: (s := c.latest("left")) is not None and s.mp_id == 5, MESSAGE_TIMEOUT_S, "mp 5")
+    bus.publisher(cell.keys.estimator_events(), drop=False).put(contact_event(1, [0, 1]))
+    seq_after = c.latest("left").seq  # type: ignore[union-attr]
+    wait_for(lambda: c.latest("left").seq > seq_after + 100, MESSAGE_TIMEOUT_S, "more state")  # type: ignore[union-attr]
+    assert c.latest("left").mp_id == 5  # type: ignore[union-attr]
+    assert "reflex" not in c.codes()
 
 
 def test_malformed_commands_are_skipped_and_the_sim_keeps_taking_good_ones(sim_factory, bus_to) -> None:

@@ -150,7 +150,9 @@ def test_the_vision_skips_bad_samples_and_keeps_publishing(sim_factory, bus_to, 
     shapes = listen(bus, cell)
     vision = start_vision(vision_factory, bus, cell)
     wait_for(lambda: shapes.n_frames() >= 3, MESSAGE_TIMEOUT_S, "the first vision frames")
-    wrong_kind = SimStatus(stamp_ns=0, seq=0, level="info", code="x", arm="", field="", message="")
+    wrong_kind = SimStatus(
+        stamp_ns=0, seq=0, level="info", code="x", arm="", field="", message="", mp_id=0, wall_ns=0
+    )
     wrong_source = CableShape(stamp_ns=0, seq=0, source="vision", points_m=np.zeros(6), noise_m=0, wall_ns=0)
     for payload in (b"\xc1 not msgpack", encode(wrong_kind), encode(wrong_source)):
         bus.put_raw(cell.keys.sim_shape(), payload)

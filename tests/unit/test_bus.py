@@ -55,7 +55,9 @@ def arm_state(seq: int, arm: str = "left") -> ArmState:
 
 
 def status(code: str) -> SimStatus:
-    return SimStatus(stamp_ns=0, seq=0, level="info", code=code, arm="", field="", message="")
+    return SimStatus(
+        stamp_ns=0, seq=0, level="info", code=code, arm="", field="", message="", mp_id=0, wall_ns=0
+    )
 
 
 POLL_S = 0.002  # how often a wait re-checks its condition [s]

@@ -70,6 +70,9 @@ def make_mp_command(rng: np.random.Generator) -> MPCommand:
         profile_axis=1,
         profile_f_max_n=8.0,
         profile_t_rise_s=0.5,
+        trigger_detector="cci",
+        trigger_attempt=2,
+        trigger_zeta=np.array([0.0, 1.0]),
         wall_ns=11,
     )
 
@@ -100,6 +103,8 @@ def make_sim_status(rng: np.random.Generator) -> SimStatus:
         arm="left",
         field="stiffness_n_m",
         message="stiffness 9000 N/m above the 5000 N/m limit",
+        mp_id=12,
+        wall_ns=123_456,
     )
 
 

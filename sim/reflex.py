@@ -1,0 +1,72 @@
+"""Reflexes: set-points armed in advance that the robot side switches to by itself.
+
+A commander that must react to a contact event within a control tick cannot
+afford its own round trip (estimator -> commander -> robot: two bus hops and a
+Python process in between). So it sends the reaction ahead, as an
+``MPCommand`` with a trigger, and the 1 kHz loop holds it armed until the
+estimator's event names it. The rules, per arm:
+
+- an armed command is checked against the arm's limits when it arrives (a
+  refusal is reported at once, not when it would fire) and replaces any command
+  armed before it;
+- a command without a trigger is applied at once and disarms the arm: the MP
+  the reflex guarded has ended, so its reaction must not fire later. A
+  commander therefore sends an MP first and its reflex after it (one key, one
+  order);
+- a ``ContactEvent`` fires every armed command whose detector, attempt and
+  contact-state sequence are the event's; each fires once.
+
+The sim applies the commands of a tick before the events of that tick, so a
+commander's own switch that races the event (a time limit ending the MP) wins.
+With real arms the same table sits in the process that runs the FCI control
+callback; it needs nothing of the physics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+
+from common.messages import ContactEvent, MPCommand
+
+
+def fires(cmd: MPCommand, event: ContactEvent) -> bool:
+    """Whether ``event`` is the one ``cmd``'s trigger waits for."""
+    return (
+        bool(cmd.trigger_detector)
+        and event.detector == cmd.trigger_detector
+        and event.attempt == cmd.trigger_attempt
+        and event.zeta.shape == cmd.trigger_zeta.shape
+        and bool(np.array_equal(event.zeta, cmd.trigger_zeta))
+    )
+
+
+class Reflexes:
+    """The armed commands of every arm (see the module docstring)."""
+
+    def __init__(self) -> None:
+        self._armed: dict[str, MPCommand] = {}
+
+    def arm(self, cmd: MPCommand) -> None:
+        """Hold ``cmd`` (which has a trigger) for its arm, replacing what was armed."""
+        if not cmd.trigger_detector:
+            raise ValueError(f"mp_id={cmd.mp_id} has no trigger: apply it, do not arm it")
+        self._armed[cmd.arm] = cmd
+
+    def disarm(self, arm: str) -> MPCommand | None:
+        """Drop what ``arm`` holds armed (a command without a trigger arrived)."""
+        return self._armed.pop(arm, None)
+
+    def armed(self, arm: str) -> MPCommand | None:
+        return self._armed.get(arm)
+
+    def fire(self, events: Iterable[ContactEvent]) -> list[MPCommand]:
+        """The armed commands these events fire, in arm order; they are disarmed."""
+        out: list[MPCommand] = []
+        for event in events:
+            for arm, cmd in list(self._armed.items()):
+                if fires(cmd, event):
+                    del self._armed[arm]
+                    out.append(cmd)
+        return out
