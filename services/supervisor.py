@@ -10,10 +10,13 @@ zeta, and after a failure retreats, moves the sampling ranges by the anomaly
 (``services.core.supervisor``) and tries again, up to an iteration limit.
 
 The switches on the estimator's events (contact -> pause, insertion -> fixed)
-are made in the event's bus callback, so the reaction does not wait for the
-supervisor's loop. ``--no-estimation`` runs the paper's prior skill instead:
-contact ends when the hands stop (velocity), the push rises on a fixed
-schedule, nominal parameters (δz assumed 0), one iteration, no diagnosis.
+are reflexes: the supervisor sends each with its MP, armed with the event that
+fires it, and the sim switches by itself at the next tick after the estimator
+reports that event (``sim.reflex``); the supervisor only learns of it from the
+mp_id the arms report. So the reaction does not wait for the supervisor.
+``--no-estimation`` runs the paper's prior skill instead: contact ends when the
+hands stop (velocity), the push rises on a fixed schedule, nominal parameters
+(δz assumed 0), one iteration, no diagnosis.
 
 Both modes label each fixture's outcome from the sim's ground truth as well
 (``truth``): for evaluation only, never to steer.
@@ -39,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
+from common.bus import BusConfig, Inbox, Shutdown, ZenohBus, add_bus_arguments
 from common.errors import ClipFixError
 from common.frames import insertion_axis, quat_to_mat
 from common.keys import Keys
@@ -53,8 +56,8 @@ from common.messages import (
     SimStatus,
     SupervisorStatus,
 )
-from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
-from common.setpoints import mp_command
+from common.primitives import ARMS, FixtureFrame, SkillParams, object_coords, set_points
+from common.setpoints import armed, mp_command
 from services.core.supervisor import (
     DEFAULT_LIMITS,
     MP,
@@ -83,6 +86,7 @@ from sim.scene import Scene, load_scene
 logger = logging.getLogger("clipfix.supervisor")
 
 COMMANDER = "supervisor"
+DETECTOR = "cci"  # the estimator's detector the skill reads (CEI establishment + CCI detachment)
 START_TIMEOUT_S = 60.0
 APPROACH_SETTLE_S = 0.4
 STRETCH_S = 0.3
@@ -97,7 +101,9 @@ FIXED_S = 0.3
 RETREAT_TIMEOUT_S = 10.0
 ARRIVED_M = 0.004
 HALF_SPAN_MIN_M, HALF_SPAN_MAX_M = 0.04, 0.09  # what the stretched segment may measure
-FORCE_RECORD_SAMPLES = 200  # polls (~1 ms each) at the end of the insertion
+POLL_S = 0.002  # the loop's wait between checks of its conditions [s of wall time]
+FORCE_RECORD_SAMPLES = 100  # polls (POLL_S each) at the end of the insertion: its last ~0.2 s
+TRUTH_INBOX_DEPTH = 1000  # truth samples held between the loop's reads (1 s at 1 kHz)
 TRACK_SPEED_M_S = 0.05  # shape tracking: hand speed along its path
 TRACK_PERIOD_S = 0.02  # shape tracking: one set-point every 20 ms of sim time
 TRACK_ARRIVE_S = 2.0  # wait at most this long for a hand to reach its last set-point
@@ -114,23 +120,21 @@ class Aborted(Exception):
 
 
 @dataclass
-class Reaction:
-    """A switch the event callback makes itself when zeta meets ``when``."""
-
-    attempt: int
-    when: Callable[[tuple[int, ...]], bool]
-    do: Callable[[], None]
-    fired: bool = False
-
-
-@dataclass
 class Link:
-    """What the supervisor hears from the bus (bus threads write, the loop reads)."""
+    """What the supervisor hears from the bus.
+
+    The rare messages (events, shapes, sim status) arrive in bus callbacks. The
+    1 kHz ones are pulled: each arm's latest state and the truth samples wait
+    in the bus's own buffers until an accessor reads them. A planner has no use
+    for every tick, and decoding 3000 messages a second in Python callbacks
+    cost this process 40 % of a core that the 1 kHz processes need.
+    """
 
     lock: threading.Lock = field(default_factory=threading.Lock)
+    state_inboxes: dict[str, Inbox[ArmState]] = field(default_factory=dict)  # per arm, latest only
+    truth_inbox: Inbox[ClipTruth] | None = None
     states: dict[str, ArmState] = field(default_factory=dict)
     zeta_by_attempt: dict[int, tuple[int, ...]] = field(default_factory=dict)
-    reaction: Reaction | None = None
     shape: CableShape | None = None
     truth: ClipTruth | None = None
     watch_clip: str = ""
@@ -138,8 +142,18 @@ class Link:
     grasp_failed: bool = False
     peaks: dict[str, float] = field(default_factory=dict)  # truth: largest cable force per clip
 
+    def pull(self) -> None:
+        """Take in the states and truth samples that arrived since the last call."""
+        for inbox in self.state_inboxes.values():
+            if (m := inbox.try_recv()) is not None:
+                self.on_state(m)
+        if self.truth_inbox is not None:
+            for t in self.truth_inbox.drain():
+                self.on_truth(t)
+
     def take_peaks(self) -> dict[str, float]:
         """Each clip's largest cable force since the last call (truth, for the log)."""
+        self.pull()
         with self.lock:
             out, self.peaks = self.peaks, {}
         return out
@@ -149,19 +163,10 @@ class Link:
             self.states[m.arm] = m
 
     def on_event(self, m: ContactEvent) -> None:
-        if m.detector != "cci":
+        if m.detector != DETECTOR:
             return
-        zeta = tuple(int(z) for z in m.zeta)
         with self.lock:
-            self.zeta_by_attempt[m.attempt] = zeta
-            r = self.reaction
-            fire = r is not None and not r.fired and r.attempt == m.attempt and r.when(zeta)
-            if fire:
-                assert r is not None
-                r.fired = True
-        if fire:
-            assert r is not None
-            r.do()
+            self.zeta_by_attempt[m.attempt] = tuple(int(z) for z in m.zeta)
 
     def on_shape(self, m: CableShape) -> None:
         with self.lock:
@@ -193,6 +198,7 @@ class Link:
 
     def truth_label(self) -> str:
         """What the physics says happened at the watched clip since ``watch``."""
+        self.pull()
         with self.lock:
             s = dict(self.seen)
         if not s:
@@ -207,13 +213,14 @@ class Link:
             return "blocked at the opening"
         return "never touched"
 
-    def arm(self, reaction: Reaction | None) -> Reaction | None:
-        """Install (or clear, with None) the reaction; returns the previous one."""
+    def in_force(self, mp_id: int) -> bool:
+        """Whether both arms report set-point ``mp_id`` (or a later one) in force."""
+        self.pull()
         with self.lock:
-            old, self.reaction = self.reaction, reaction
-            return old
+            return len(self.states) == 2 and all(s.mp_id >= mp_id for s in self.states.values())
 
     def sim_time(self) -> float:
+        self.pull()
         with self.lock:
             return min((s.stamp_ns for s in self.states.values()), default=0) * 1e-9
 
@@ -222,10 +229,12 @@ class Link:
             return self.zeta_by_attempt.get(attempt, (0,))
 
     def hand(self, arm: str) -> np.ndarray:
+        self.pull()
         with self.lock:
             return np.array(self.states[arm].O_T_EE[12:15])
 
     def hands(self, frame: FixtureFrame) -> dict[str, tuple[float, float, float]]:
+        self.pull()
         with self.lock:
             return {
                 a: tuple(float(v) for v in object_coords(frame, s.O_T_EE[12:15]))  # type: ignore[misc]
@@ -234,6 +243,7 @@ class Link:
 
     def vertical_and_insertion(self, frame: FixtureFrame) -> tuple[float, float]:
         """Both arms' O_F_ext_hat_K summed: (f_z world, f_c along the insertion axis)."""
+        self.pull()
         ay = insertion_axis(frame.quat_wxyz)
         with self.lock:
             fz = sum(float(s.O_F_ext_hat_K[2]) for s in self.states.values())
@@ -241,6 +251,7 @@ class Link:
         return fz, fc
 
     def speed(self) -> float:
+        self.pull()
         with self.lock:
             return max((float(np.linalg.norm(s.O_dP_EE[:3])) for s in self.states.values()), default=0.0)
 
@@ -318,7 +329,6 @@ class Supervisor:
         self.abort_requested = threading.Event()
         self.frame = self.frames[scene.cable.start_fixture]
         self.mp_id = 0
-        self._hold_y = 0.0  # the hands' mean object-frame y when "fixed" was last sent
         self._send_lock = threading.Lock()
         self._status_lock = threading.Lock()
         self._status_seq = 0
@@ -326,18 +336,19 @@ class Supervisor:
             state="starting", fixture="", fixture_index=0, fixtures_total=len(scene.fixtures),
             mp="", iteration=0, zeta=(0,), height_m=0.0, F_push_n=0.0, message="",
         )  # fmt: skip
-        bus.subscribe(keys.arm_state_all(), self.link.on_state, expect=ArmState)
+        self.link.state_inboxes = {
+            a: bus.queue(keys.arm_state(a), maxlen=1, keep_latest=True, expect=ArmState) for a in ARMS
+        }
+        # Never blocking: when the loop is busy planning, the oldest truth goes first.
+        self.link.truth_inbox = bus.queue(
+            keys.sim_truth(), maxlen=TRUTH_INBOX_DEPTH, keep_latest=True, expect=ClipTruth
+        )
         bus.subscribe(keys.estimator_events(), self.link.on_event, expect=ContactEvent)
         bus.subscribe(keys.vision_shape(), self.link.on_shape, expect=CableShape)
-        bus.subscribe(keys.sim_truth(), self.link.on_truth, expect=ClipTruth)
         bus.subscribe(keys.sim_status(), self.link.on_status, expect=SimStatus)
         self._ctx = bus.publisher(keys.supervisor_context(), express=True, drop=False)
-        self._cmd = {
-            a: bus.publisher(keys.arm_command(a), express=True, drop=False) for a in ("left", "right")
-        }
-        self._grip = {
-            a: bus.publisher(keys.gripper_command(a), express=True, drop=False) for a in ("left", "right")
-        }
+        self._cmd = {a: bus.publisher(keys.arm_command(a), express=True, drop=False) for a in ARMS}
+        self._grip = {a: bus.publisher(keys.gripper_command(a), express=True, drop=False) for a in ARMS}
         self._status = bus.publisher(keys.supervisor_status(), drop=False)
         bus.serve(keys.supervisor_query("status"), lambda _: self.status_message())
         bus.serve(keys.supervisor_query("abort"), self._on_abort)
@@ -409,6 +420,28 @@ class Supervisor:
         self._set(mp=mp, zeta=self.link.zeta(attempt) if self.estimation else ())
         logger.info("attempt %d: %s (h=%+.1f mm, F=%.1f N)", attempt, mp, p.height_m * 1e3, p.F_push_n)
 
+    def _arm(self, mp: str, p: SkillParams, attempt: int, zeta: tuple[int, ...], **kw: object) -> int:
+        """Arm MP ``mp`` in the sim to fire on the estimator's ``zeta`` for ``attempt``.
+
+        Sent after the MP it guards (a set-point without a trigger disarms the
+        arm). Its context goes out now: the estimator keys contexts by mp_id,
+        so it reads the ticks right from the switch on. Returns the mp_id.
+        """
+        with self._send_lock:
+            mp_id = self._next_context(mp, attempt)
+            for c in set_points(mp, self.frame, p, commander=COMMANDER, mp_id=mp_id, **kw):  # type: ignore[arg-type]
+                self._cmd[c.arm].put(armed(c, DETECTOR, attempt, zeta))
+        logger.info("attempt %d: %s armed on zeta %s", attempt, mp, list(zeta))
+        return mp_id
+
+    def _switched(self, mp: str, mp_id: int, attempt: int) -> bool:
+        """Whether the reflex ``mp_id`` fired; if so, say so in the status."""
+        if not self.link.in_force(mp_id):
+            return False
+        self._set(mp=mp, zeta=self.link.zeta(attempt))
+        logger.info("attempt %d: %s (the sim's reflex)", attempt, mp)
+        return True
+
     def _current_mp_id(self) -> int:
         with self._send_lock:
             return self.mp_id
@@ -423,7 +456,7 @@ class Supervisor:
                 return True
             if time.monotonic() > deadline:
                 raise TimeoutError("the cell stopped publishing state")
-            time.sleep(0.001)
+            time.sleep(POLL_S)
         return bool(done())
 
     def _wait(self, sim_s: float) -> None:
@@ -462,9 +495,10 @@ class Supervisor:
         return replace(p, half_span_m=float(np.clip(half, HALF_SPAN_MIN_M, HALF_SPAN_MAX_M)))
 
     def _fixed(self, p: SkillParams, n: int) -> None:
-        hold = {a: v[1] for a, v in self.link.hands(self.frame).items()}
-        self._hold_y = float(np.mean(list(hold.values())))
-        self._send("fixed", p, n, hold_y_m=hold)
+        self._send("fixed", p, n, hold_y_m=self._hands_y())
+
+    def _hands_y(self) -> dict[str, float]:
+        return {a: v[1] for a, v in self.link.hands(self.frame).items()}
 
     def attempt(self, n: int, height_m: float, F_push_n: float, iteration: int = 1) -> Attempt:
         """One clip-fixing iteration with the estimator (the paper's improved skill).
@@ -475,45 +509,44 @@ class Supervisor:
         self._set(iteration=iteration, height_m=height_m, F_push_n=F_push_n, zeta=(0,), mp="")
         p = self._approach_and_stretch(self._params(height_m, F_push_n), n)
         y0 = self._mean_y()
-        contact = Reaction(n, lambda z: z == (0, 1), lambda: self._send("pause", p, n))
-        self.link.arm(contact)
         self._send("contact", p, n)
+        pause = self._arm("pause", p, n, (0, 1))
         self._until(
-            lambda: contact.fired or self._mean_y() - y0 > CONTACT_TRAVEL_LIMIT_M, CONTACT_TIME_LIMIT_S
+            lambda: self.link.in_force(pause) or self._mean_y() - y0 > CONTACT_TRAVEL_LIMIT_M,
+            CONTACT_TIME_LIMIT_S,
         )
-        self.link.arm(None)
         travel = 0.0
         ratio = 0.0
         passed = False
-        if contact.fired:
+        if self._switched("pause", pause, n):
             t0 = self.link.sim_time()
             self._until(
                 lambda: self.link.sim_time() - t0 >= PAUSE_MIN_S and self.link.speed() < STILL_M_S,
                 PAUSE_MAX_S,
             )
             y_ins = self._mean_y()
-            detach = Reaction(n, lambda z: len(z) >= 3, lambda: self._fixed(p, n))
-            self.link.arm(detach)
             self._send("insertion", p, n)
+            # With no stiffness along y, the fixed MP's y target holds nothing.
+            fixed = self._arm("fixed", p, n, (0, 1, 0), hold_y_m=self._hands_y())
             record: deque[tuple[float, float]] = deque(maxlen=FORCE_RECORD_SAMPLES)
 
             def detached() -> bool:
                 record.append(self.link.vertical_and_insertion(self.frame))
-                return detach.fired
+                return self.link.in_force(fixed)
 
             self._until(detached, p.T_push_s + INSERTION_EXTRA_S)
-            self.link.arm(None)
             travel = self._mean_y() - y_ins
             fz = float(np.mean([r[0] for r in record])) if record else 0.0
             fc = float(np.mean([r[1] for r in record])) if record else 0.0
             ratio = fz / fc if abs(fc) > 1e-6 else 0.0
-            if not detach.fired:
+            if not self._switched("fixed", fixed, n):
                 self._fixed(p, n)
             else:
+                hold_y = self._mean_y()
                 spec = self.scene.fixture(self.frame.name).spec
                 radius = self.scene.cable.cable.radius_m
-                passed = passed_clip(self._hold_y, spec.rear_wall_y_m, radius)
-                beyond = self._hold_y - (spec.rear_wall_y_m + radius)
+                passed = passed_clip(hold_y, spec.rear_wall_y_m, radius)
+                beyond = hold_y - (spec.rear_wall_y_m + radius)
                 logger.info(
                     "detachment with the hands %.1f mm %s the rear wall%s", abs(beyond) * 1e3,
                     "past" if beyond > 0 else "short of", ": the cable went over the clip" if passed else "",

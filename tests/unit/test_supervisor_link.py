@@ -1,12 +1,12 @@
-"""The supervisor's bus-side bookkeeping: event-driven switches, truth labels, the report."""
+"""The supervisor's bus-side bookkeeping: zeta, the reflexes' switches, truth labels, the report."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from common.messages import ClipTruth, ContactEvent
+from common.messages import ArmState, ClipTruth, ContactEvent
 from services.core.supervisor import Attempt
-from services.supervisor import FixtureResult, Link, Reaction, format_table, result_json
+from services.supervisor import FixtureResult, Link, format_table, result_json
 
 
 def event(attempt: int, zeta: list[int], detector: str = "cci") -> ContactEvent:
@@ -22,25 +22,38 @@ def truth(**flags: bool) -> ClipTruth:
     return ClipTruth(stamp_ns=0, seq=0, clips=("P1",), at_rear_wall=np.array([False]), force_n=force, **one)
 
 
-def test_the_switch_fires_once_in_the_callback_when_zeta_matches() -> None:
-    link, fired = Link(), []
-    link.arm(Reaction(3, lambda z: len(z) >= 3, lambda: fired.append(1)))
+def state(arm: str, mp_id: int) -> ArmState:
+    z = np.zeros
+    return ArmState(
+        stamp_ns=0, seq=0, arm=arm, q_rad=z(7), dq_rad_s=z(7), tau_J_Nm=z(7), O_T_EE=np.eye(4).ravel(),
+        O_dP_EE=z(6), O_F_ext_hat_K=z(6), O_F_ff_K=z(6), control_command_success_rate=1.0,
+        mp_id=mp_id, grasping=False, wall_ns=0,
+    )  # fmt: skip
+
+
+def test_zeta_is_kept_per_attempt_from_the_skills_detector_only() -> None:
+    link = Link()
     link.on_event(event(3, [0, 1]))
     link.on_event(event(2, [0, 1, 0]))  # another attempt's event
     link.on_event(event(3, [0, 1, 0], detector="fc"))  # a baseline detector
-    assert fired == []
+    assert link.zeta(3) == (0, 1)
     link.on_event(event(3, [0, 1, 0]))
-    link.on_event(event(3, [0, 1, 0, 1]))
-    assert fired == [1]
-    assert link.zeta(3) == (0, 1, 0, 1)
+    assert link.zeta(3) == (0, 1, 0)
+    assert link.zeta(2) == (0, 1, 0)
+    assert link.zeta(9) == (0,)
 
 
-def test_a_cleared_reaction_never_fires() -> None:
-    link, fired = Link(), []
-    link.arm(Reaction(1, lambda z: True, lambda: fired.append(1)))
-    link.arm(None)
-    link.on_event(event(1, [0, 1]))
-    assert fired == []
+def test_a_reflex_counts_as_fired_once_both_arms_report_its_mp_id() -> None:
+    link = Link()
+    assert not link.in_force(5)
+    link.on_state(state("left", 5))
+    assert not link.in_force(5)  # the other arm has not been heard under it
+    link.on_state(state("right", 4))
+    assert not link.in_force(5)
+    link.on_state(state("right", 5))
+    assert link.in_force(5)
+    link.on_state(state("left", 6))  # a later set-point: 5 was in force before it
+    assert link.in_force(5) and not link.in_force(6)
 
 
 def test_truth_labels_what_the_physics_did_at_the_watched_clip() -> None:
