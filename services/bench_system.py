@@ -1,36 +1,44 @@
 """``clipfix-bench system``: reaction time from a contact event to the MP switch applied in the sim.
 
 What is measured. For every contact event of the estimator's ``cci`` detector
-that the supervisor reacts to -- the establishment (state 1, answered with
-"pause") and the detachment (state 0, answered with "fixed") -- three times on
-one clock, ``time.monotonic_ns()``, which every process on one machine shares:
+that the skill reacts to -- the establishment (state 1, answered with "pause")
+and the detachment (state 0, answered with "fixed") -- on one clock,
+``time.monotonic_ns()``, which every process on one machine shares:
 
 - t_event: ``ContactEvent.wall_ns``, when the estimator published the event;
-- t_context: ``MPContext.wall_ns`` of the supervisor's first context published
-  after the event, when it is the expected reaction and follows within
-  ``MATCH_WINDOW_MS``; the supervisor publishes it just before the MP's set-points;
-- t_applied: ``ArmState.wall_ns`` of the first state whose ``mp_id`` is that
-  context's: the sim's first tick with the new set-point in force. Both arms
-  count: the later arm's first such state ("both arms"); the earlier one is
-  reported as well.
+- t_applied: when the sim's loop applied the switch, the ``wall_ns`` of its
+  "reflex" ``SimStatus`` (the later arm): from there on the tick's torques
+  follow the new set-point. The supervisor arms these switches in the sim
+  ahead of the event (``sim.reflex``), so this is one bus hop into the sim's
+  next tick;
+- t_state: ``ArmState.wall_ns`` of the first state of the next MP to come into
+  force after the event, the first a subscriber can see: t_applied plus the
+  tick's physics and the publish. Both arms count: the later arm's first such
+  state; the earlier one is reported as well.
 
-reaction = t_applied - t_event, split into decision = t_context - t_event (the
-supervisor) and delivery = t_applied - t_context (set-points over the bus into
-the sim's next tick). Optional part before all of these, detection =
-t_event - the tick's ``ArmState.wall_ns`` (the later arm of the tick named in
-``ContactEvent.stamp_ns``): the estimator's own latency. The target is
-reaction p99 <= ``TARGET_REACTION_P99_MS``. Events the supervisor does not
-answer as expected are counted and listed with the reason, never dropped; an
-expected reaction that comes after the window is counted as late and fails the
-target.
+reaction = t_applied - t_event (the target's measure), reaction_state =
+t_state - t_event. A switch counts when it is the next MP to come into force
+after the event, is the expected one, and comes within ``MATCH_WINDOW_MS``;
+``by_reflex`` counts those the sim made by itself (a switch the supervisor
+sent after the event has no t_applied and counts only in reaction_state).
+Also reported: detection = t_event - the tick's ``ArmState.wall_ns`` (the
+later arm of the tick named in ``ContactEvent.stamp_ns``), the estimator's own
+latency, which comes before all of this; and ticks = control ticks from the
+tick that showed the transition to the first tick under the new MP (1 would
+be a switch in the very next tick, as in a single 1 kHz loop). The target is
+reaction p99 <= ``TARGET_REACTION_P99_MS``. Events the skill does not answer
+as expected are counted and listed with the reason, never dropped; an
+expected reaction that comes after the window is counted as late and fails
+the target.
 
 How. Each run starts fresh processes on a free loopback port: the sim (its
 default real-time 1 kHz clock, the cable in front of the run's fixture), the
 estimator, and the supervisor's one-fixture clip fixing (``run --fixture P``;
 a fixed clip cannot be un-fixed, hence a new cell per run). The bench's own bus
-session subscribes to events, contexts and both arms' state; of the 1 kHz
-states it keeps only the first (mp_id, wall_ns) per arm per new mp_id and a
-short ring of tick times for the detection latency. Runs cycle through the
+session subscribes to events, contexts, the sim's status and both arms' state
+(buffered, drained in batches); of the 1 kHz states it keeps only the first
+(mp_id, wall_ns) per arm per new mp_id and a short ring of tick times for the
+detection latency. Runs cycle through the
 fixtures; each successful fixing gives about two reactions, and fixtures that
 need several iterations give more. All children are stopped when a run ends,
 on error and on Ctrl-C.
@@ -53,7 +61,7 @@ import numpy as np
 
 from common.bus import BusConfig, ZenohBus
 from common.keys import Keys
-from common.messages import ArmState, ContactEvent, MPContext
+from common.messages import ArmState, ContactEvent, MPContext, SimStatus
 from services.processes import Child, free_port, python_module, spawn, stop_all
 
 CELL = "bench"
@@ -64,7 +72,9 @@ MATCH_WINDOW_MS = 100.0  # a context later than this after an event is not a rea
 START_TIMEOUT_S = 60.0  # sim and estimator up
 RUN_TIMEOUT_S = 240.0  # one supervisor run, default
 POLL_S = 0.05  # how often the run loop checks whether the supervisor has exited [s]
+PERIOD_NS = 1_000_000  # the sim's control period (the scene's 1 kHz) [ns]
 TICK_RING = 5000  # ticks of ArmState.wall_ns kept for the detection latency (5 s at 1 kHz)
+STATE_BUFFER = 5000  # arm states held between the run loop's drains (2.5 s of both arms)
 # the reaction the supervisor answers each cci transition with: new state -> MP
 REACTIONS = {1: "pause", 0: "fixed"}
 
@@ -98,11 +108,21 @@ class Sample:
     """One matched reaction; all times [ns]."""
 
     reaction: str  # "pause" or "fixed"
-    reaction_ns: int  # t_applied (later arm) - t_event
-    reaction_first_arm_ns: int  # t_applied (earlier arm) - t_event
-    decision_ns: int  # t_context - t_event
-    delivery_ns: int  # t_applied (later arm) - t_context
+    reaction_ns: int | None  # t_applied (later arm) - t_event; None: not a reflex
+    state_ns: int  # t_state (later arm) - t_event
+    state_first_arm_ns: int  # t_state (earlier arm) - t_event
     detection_ns: int | None  # t_event - tick's ArmState.wall_ns
+    ticks: int  # control ticks from the event's tick to the first under the new MP
+
+
+@dataclass(frozen=True)
+class Switch:
+    """An MP coming into force, as the arms report it."""
+
+    mp_id: int
+    first_ns: int  # ArmState.wall_ns of the earlier arm's first state under it
+    last_ns: int  # the same of the later arm
+    stamp_ns: int  # sim time of the later arm's first state under it
 
 
 @dataclass(frozen=True)
@@ -121,15 +141,26 @@ class Unmatched:
 # --------------------------------------------------------------------------- collection
 
 
+FirstStates = dict[int, dict[str, tuple[int, int]]]  # mp_id -> arm -> (wall_ns, stamp_ns)
+
+
 @dataclass
 class Collector:
-    """What the bench hears in one run; callbacks run on zenoh threads."""
+    """What the bench hears in one run.
+
+    Events, contexts and sim status come in zenoh callbacks; the 1 kHz arm
+    states are drained in batches from a buffer by the run loop
+    (:meth:`on_state` per message), so the bench does not load the machine it
+    measures with 2000 callbacks a second.
+    """
 
     lock: threading.Lock = field(default_factory=threading.Lock)
     events: list[EventRecord] = field(default_factory=list)
     contexts: list[ContextRecord] = field(default_factory=list)
-    # mp_id -> arm -> wall_ns of that arm's first ArmState with this mp_id
-    first_state: dict[int, dict[str, int]] = field(default_factory=dict)
+    # mp_id -> arm -> (wall_ns, stamp_ns) of that arm's first ArmState with this mp_id
+    first_state: dict[int, dict[str, tuple[int, int]]] = field(default_factory=dict)
+    # mp_id -> arm -> SimStatus.wall_ns of the sim's "reflex" report: when it applied the switch
+    applied: dict[int, dict[str, int]] = field(default_factory=dict)
     _last_mp: dict[str, int] = field(default_factory=dict)
     # stamp_ns -> (latest ArmState.wall_ns of the tick, arms heard); insertion-ordered ring
     _ticks: dict[int, tuple[int, int]] = field(default_factory=dict)
@@ -140,7 +171,7 @@ class Collector:
         with self.lock:
             if self._last_mp.get(m.arm) != m.mp_id:
                 self._last_mp[m.arm] = m.mp_id
-                self.first_state.setdefault(m.mp_id, {}).setdefault(m.arm, m.wall_ns)
+                self.first_state.setdefault(m.mp_id, {}).setdefault(m.arm, (m.wall_ns, m.stamp_ns))
             wall, arms = self._ticks.get(m.stamp_ns, (0, 0))
             tick = (max(wall, m.wall_ns), arms + 1)
             self._ticks[m.stamp_ns] = tick
@@ -148,6 +179,11 @@ class Collector:
                 del self._ticks[next(iter(self._ticks))]
             if self._pending and tick[1] >= len(ARMS) and m.stamp_ns in self._pending:
                 self._resolve(self._pending.pop(m.stamp_ns), tick[0])
+
+    def on_status(self, m: SimStatus) -> None:
+        if m.code == "reflex":
+            with self.lock:
+                self.applied.setdefault(m.mp_id, {})[m.arm] = m.wall_ns
 
     def on_event(self, m: ContactEvent) -> None:
         if m.detector != "cci":
@@ -170,71 +206,97 @@ class Collector:
             e.wall_ns, e.stamp_ns, e.state, e.mp_id, e.attempt, detection_ns=e.wall_ns - tick_wall_ns
         )
 
-    def snapshot(self) -> tuple[list[EventRecord], list[ContextRecord], dict[int, dict[str, int]]]:
+    def snapshot(
+        self,
+    ) -> tuple[list[EventRecord], list[ContextRecord], FirstStates, dict[int, dict[str, int]]]:
         with self.lock:
-            return list(self.events), list(self.contexts), {k: dict(v) for k, v in self.first_state.items()}
+            return (
+                list(self.events),
+                list(self.contexts),
+                {k: dict(v) for k, v in self.first_state.items()},
+                {k: dict(v) for k, v in self.applied.items()},
+            )
 
 
 # --------------------------------------------------------------------------- matching
 
 
+def switches(first_state: dict[int, dict[str, tuple[int, int]]]) -> list[Switch]:
+    """The MPs that came into force on both arms, in the order they did."""
+    out = []
+    for mp_id, arms in first_state.items():
+        if len(arms) == len(ARMS):
+            last = max(arms.values())
+            out.append(Switch(mp_id, min(w for w, _ in arms.values()), last[0], last[1]))
+    return sorted(out, key=lambda w: w.first_ns)
+
+
 def match(
     events: Sequence[EventRecord],
     contexts: Sequence[ContextRecord],
-    first_state: dict[int, dict[str, int]],
+    first_state: dict[int, dict[str, tuple[int, int]]],
     window_ns: int = int(MATCH_WINDOW_MS * 1e6),
+    period_ns: int = PERIOD_NS,
+    applied: dict[int, dict[str, int]] | None = None,
 ) -> tuple[list[Sample], list[Unmatched]]:
-    """Pair each cci event with the supervisor's reaction and the sim's first tick under it.
+    """Pair each cci event with the next MP switch the arms report after it.
 
-    The reaction is the first context published after the event; it counts when
-    it is the expected MP for the new state and follows within ``window_ns``.
-    A context answers at most one event (the earliest that claims it).
+    It counts when that MP is the expected one for the new state and comes
+    within ``window_ns``. A switch answers at most one event (the earliest).
+    ``applied``: mp_id -> arm -> when the sim applied it as a reflex.
     """
-    ctx = sorted(contexts, key=lambda c: c.wall_ns)
-    ctx_wall = [c.wall_ns for c in ctx]
-    name_of = {c.mp_id: c.mp_name for c in ctx}
+    context = {c.mp_id: c for c in contexts}
+    applied = applied or {}
+    done = switches(first_state)
+    done_first = [w.first_ns for w in done]
     used: set[int] = set()
     samples: list[Sample] = []
     unmatched: list[Unmatched] = []
     for e in sorted(events, key=lambda e: e.wall_ns):
-        during = name_of.get(e.mp_id, "?")
+        during = context[e.mp_id].mp_name if e.mp_id in context else "?"
         want = REACTIONS[e.state]
 
         def miss(reason: str, late: bool = False, e: EventRecord = e, during: str = during) -> None:
             unmatched.append(Unmatched(e.state, during, reason, late))
 
-        i = bisect.bisect_left(ctx_wall, e.wall_ns)
-        if i == len(ctx):
-            miss("no context after the event")
+        i = bisect.bisect_left(done_first, e.wall_ns)
+        if i == len(done):
+            miss("no MP switch after the event")
             continue
-        c = ctx[i]
-        gap_ms = (c.wall_ns - e.wall_ns) / 1e6
-        if c.mp_name != want:
-            miss(f"next context {c.mp_name!r} after {gap_ms:.1f} ms, not {want!r}")
+        w = done[i]
+        c = context.get(w.mp_id)
+        name = c.mp_name if c is not None else "?"
+        gap_ms = (w.last_ns - e.wall_ns) / 1e6
+        if name != want:
+            miss(f"next switch to {name!r} after {gap_ms:.1f} ms, not {want!r}")
             continue
-        if c.wall_ns - e.wall_ns > window_ns:
+        if w.last_ns - e.wall_ns > window_ns:
             miss(f"{want!r} only after {gap_ms:.1f} ms", late=True)
             continue
         if i in used:
             miss(f"{want!r} already answered an earlier event")
             continue
-        applied = first_state.get(c.mp_id, {})
-        if len(applied) < len(ARMS):
-            miss(f"mp_id {c.mp_id} never seen in force on {sorted(set(ARMS) - set(applied))}")
-            continue
         used.add(i)
-        last, first = max(applied.values()), min(applied.values())
+        reflex = applied.get(w.mp_id, {})
         samples.append(
             Sample(
                 reaction=want,
-                reaction_ns=last - e.wall_ns,
-                reaction_first_arm_ns=first - e.wall_ns,
-                decision_ns=c.wall_ns - e.wall_ns,
-                delivery_ns=last - c.wall_ns,
+                reaction_ns=max(reflex.values()) - e.wall_ns if len(reflex) == len(ARMS) else None,
+                state_ns=w.last_ns - e.wall_ns,
+                state_first_arm_ns=w.first_ns - e.wall_ns,
                 detection_ns=e.detection_ns,
+                ticks=round((w.stamp_ns - e.stamp_ns) / period_ns),
             )
         )
     return samples, unmatched
+
+
+def _ticks(samples: Sequence[Sample]) -> dict[str, int] | None:
+    """p50, p99, max of the ticks from event to switch; None when empty."""
+    if not samples:
+        return None
+    a = np.asarray([s.ticks for s in samples])
+    return {"p50": int(np.percentile(a, 50)), "p99": int(np.ceil(np.percentile(a, 99))), "max": int(a.max())}
 
 
 def stats_ms(values_ns: Sequence[int]) -> dict[str, float | int] | None:
@@ -308,7 +370,8 @@ def run_once(
                 [keys.alive("sim", "sim"), keys.alive("estimator", "estimator")], START_TIMEOUT_S
             ):
                 raise RuntimeError("the sim or the estimator did not come up:\n" + _tail(children))
-            bus.subscribe(keys.arm_state_all(), col.on_state, expect=ArmState)
+            states = bus.queue(keys.arm_state_all(), maxlen=STATE_BUFFER, keep_latest=True, expect=ArmState)
+            bus.subscribe(keys.sim_status(), col.on_status, expect=SimStatus)
             bus.subscribe(keys.estimator_events(), col.on_event, expect=ContactEvent)
             bus.subscribe(keys.supervisor_context(), col.on_context, expect=MPContext)
             sup = spawn(
@@ -330,11 +393,15 @@ def run_once(
             deadline = time.monotonic() + timeout_s
             while sup.alive() and time.monotonic() < deadline:
                 time.sleep(POLL_S)
+                for m in states.drain():
+                    col.on_state(m)
             sup_exit = sup.returncode
+            for m in states.drain():
+                col.on_state(m)
     finally:
         codes = stop_all(children)
-    events, contexts, first_state = col.snapshot()
-    samples, unmatched = match(events, contexts, first_state, int(window_ms * 1e6))
+    events, contexts, first_state, applied = col.snapshot()
+    samples, unmatched = match(events, contexts, first_state, int(window_ms * 1e6), applied=applied)
     return RunResult(fixture, seed, sup_exit, codes, time.monotonic() - t0, samples, unmatched, len(events))
 
 
@@ -369,16 +436,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         signal.signal(signal.SIGTERM, previous)
     samples = [s for r in results for s in r.samples]
     unmatched = [u for r in results for u in r.unmatched]
-    reaction = stats_ms([s.reaction_ns for s in samples])
+    reflex = [s.reaction_ns for s in samples if s.reaction_ns is not None]
+    reaction = stats_ms(reflex)
     detection = [s.detection_ns for s in samples if s.detection_ns is not None]
     late = sum(u.late for u in unmatched)
+    # a switch the supervisor made itself (no reflex) has no applied time: it fails the target
+    all_reflex = len(reflex) == len(samples)
     return {
         "bench": "system",
         "n": len(samples),
         "reaction_ms": reaction,
-        "decision_ms": stats_ms([s.decision_ns for s in samples]),
-        "delivery_ms": stats_ms([s.delivery_ns for s in samples]),
-        "reaction_first_arm_ms": stats_ms([s.reaction_first_arm_ns for s in samples]),
+        "ticks": _ticks(samples),
+        "by_reflex": len(reflex),
+        "reaction_state_ms": stats_ms([s.state_ns for s in samples]),
+        "reaction_state_first_arm_ms": stats_ms([s.state_first_arm_ns for s in samples]),
         "detection_ms": stats_ms(detection),
         "by_reaction": {name: sum(s.reaction == name for s in samples) for name in REACTIONS.values()},
         "unmatched_events": len(unmatched),
@@ -391,7 +462,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "match_window_ms": args.match_window_ms,
         "target_ms": TARGET_REACTION_P99_MS,
         # a reaction slower than the window is left out of the statistics, so it fails the target here
-        "pass": reaction is not None and float(reaction["p99"]) <= TARGET_REACTION_P99_MS and late == 0,
+        "pass": reaction is not None
+        and float(reaction["p99"]) <= TARGET_REACTION_P99_MS
+        and late == 0
+        and all_reflex,
     }
 
 
@@ -405,6 +479,7 @@ def summary(result: dict[str, Any]) -> str:
         + f"); cpu_count {result['cpu_count']}",
         f"reactions: {result['n']} ("
         + ", ".join(f"{k} {v}" for k, v in result["by_reaction"].items())
+        + f"; {result['by_reflex']} by the sim's reflex"
         + f"); unmatched cci events: {result['unmatched_events']}"
         + f" ({result['late_reactions']} of them answered after the {result['match_window_ms']} ms window)",
     ]
@@ -415,10 +490,9 @@ def summary(result: dict[str, Any]) -> str:
             )
     lines.append(f"{'[ms]':24s} {'p50':>8s} {'p90':>8s} {'p99':>8s} {'max':>8s} {'n':>4s}")
     rows = (
-        ("reaction (both arms)", "reaction_ms"),
-        ("  decision", "decision_ms"),
-        ("  delivery", "delivery_ms"),
-        ("reaction (first arm)", "reaction_first_arm_ms"),
+        ("reaction (applied)", "reaction_ms"),
+        ("  first state out", "reaction_state_ms"),
+        ("  ... first arm", "reaction_state_first_arm_ms"),
         ("detection (before)", "detection_ms"),
     )
     for label, key in rows:
@@ -429,6 +503,9 @@ def summary(result: dict[str, Any]) -> str:
             lines.append(
                 f"{label:24s} {s['p50']:8.3f} {s['p90']:8.3f} {s['p99']:8.3f} {s['max']:8.3f} {s['n']:4d}"
             )
+    t = result["ticks"]
+    if t is not None:
+        lines.append(f"{'ticks, event tick -> switch':24s} {t['p50']:8d} {'':8s} {t['p99']:8d} {t['max']:8d}")
     verdict = "PASS" if result["pass"] else "FAIL"
     p99 = result["reaction_ms"]["p99"] if result["reaction_ms"] else float("nan")
     lines.append(f"target: reaction p99 <= {result['target_ms']} ms: {verdict} (p99 {p99:.3f} ms)")

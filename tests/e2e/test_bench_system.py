@@ -15,7 +15,7 @@ from tests.e2e.conftest import wait_for
 pytestmark = pytest.mark.e2e
 
 BENCH_TIMEOUT_S = 120.0  # one nominal P4 fixing takes ~15 s on the 2-core VM
-STATS = ("reaction_ms", "decision_ms", "delivery_ms")
+STATS = ("reaction_ms", "reaction_state_ms", "reaction_state_first_arm_ms")
 
 
 def test_one_run_at_the_nominal_fixture_reports_the_reactions_as_json() -> None:
@@ -38,6 +38,9 @@ def test_one_run_at_the_nominal_fixture_reports_the_reactions_as_json() -> None:
     for key in STATS:
         assert set(result[key]) == {"p50", "p90", "p99", "max", "n"}, key
         assert result[key]["n"] == result["n"]
+    assert set(result["ticks"]) == {"p50", "p99", "max"}
+    assert result["ticks"]["p50"] >= 1  # a switch comes after the tick that showed the event
+    assert 0 <= result["by_reflex"] <= result["n"]
     assert isinstance(result["unmatched_events"], int)
     assert result["target_ms"] == 2.0
     assert isinstance(result["pass"], bool)
