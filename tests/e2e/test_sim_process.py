@@ -69,6 +69,15 @@ def listen(bus, keys) -> Collector:  # type: ignore[no-untyped-def]
     return c
 
 
+def commanded_cell(sim_factory, bus_to):  # type: ignore[no-untyped-def]
+    """A free-running sim, a bus to it that listens to it, and this test alive as its commander."""
+    cell = sim_factory("--clock", "free")
+    bus = bus_to(cell)
+    c = listen(bus, cell.keys)
+    bus.declare_alive(cell.keys.alive("commander", COMMANDER))
+    return cell, bus, c
+
+
 def frame_of(name: str) -> FixtureFrame:
     pos, quat = SCENE.design_frame(name)
     return FixtureFrame(name, pos, quat)
@@ -117,16 +126,13 @@ def test_a_push_commanded_over_zenoh_snaps_the_cable_into_the_clip(sim_factory, 
 def test_an_out_of_limit_command_is_refused_with_a_reason_and_the_last_set_point_stays(
     sim_factory, bus_to
 ) -> None:
-    cell = sim_factory("--clock", "free")
-    bus = bus_to(cell)
-    c = listen(bus, cell.keys)
-    bus.declare_alive(cell.keys.alive("commander", COMMANDER))
+    cell, bus, c = commanded_cell(sim_factory, bus_to)
     pub = bus.publisher(cell.keys.arm_command("left"), drop=False)
     good = set_points("contact", frame_of("P1"), params(), commander=COMMANDER, mp_id=5)[0]
     pub.put(good)
     wait_for(lambda: (s := c.latest("left")) is not None and s.mp_id == 5, MESSAGE_TIMEOUT_S, "mp 5")
     bad = set_points("approach", frame_of("P1"), params(), commander=COMMANDER, mp_id=6)[0]
-    bad = type(bad)(**{**{f: getattr(bad, f) for f, _ in bad._FIELDS}, "stiffness_n_m": np.full(3, 1e5)})
+    bad = dataclasses.replace(bad, stiffness_n_m=np.full(3, 1e5))
     pub.put(bad)
     wait_for(lambda: "command_rejected" in c.codes(), MESSAGE_TIMEOUT_S, "the rejection")
     with c.lock:
@@ -145,10 +151,7 @@ def contact_event(attempt: int, zeta: list[int], detector: str = "cci") -> Conta
 
 
 def test_an_armed_set_point_waits_for_its_event_and_the_sim_switches_by_itself(sim_factory, bus_to) -> None:
-    cell = sim_factory("--clock", "free")
-    bus = bus_to(cell)
-    c = listen(bus, cell.keys)
-    bus.declare_alive(cell.keys.alive("commander", COMMANDER))
+    cell, bus, c = commanded_cell(sim_factory, bus_to)
     cmd = {a: bus.publisher(cell.keys.arm_command(a), drop=False) for a in ("left", "right")}
     events = bus.publisher(cell.keys.estimator_events(), drop=False)
     for sp in set_points("contact", frame_of("P1"), params(), commander=COMMANDER, mp_id=5):
@@ -176,10 +179,7 @@ def test_an_armed_set_point_waits_for_its_event_and_the_sim_switches_by_itself(s
 def test_a_set_point_without_trigger_disarms_and_a_bad_armed_one_is_refused_at_once(
     sim_factory, bus_to
 ) -> None:
-    cell = sim_factory("--clock", "free")
-    bus = bus_to(cell)
-    c = listen(bus, cell.keys)
-    bus.declare_alive(cell.keys.alive("commander", COMMANDER))
+    cell, bus, c = commanded_cell(sim_factory, bus_to)
     pub = bus.publisher(cell.keys.arm_command("left"), drop=False)
     contact, pause = (
         set_points(mp, frame_of("P1"), params(), commander=COMMANDER, mp_id=i)[0]
@@ -202,10 +202,7 @@ def test_a_set_point_without_trigger_disarms_and_a_bad_armed_one_is_refused_at_o
 
 
 def test_malformed_commands_are_skipped_and_the_sim_keeps_taking_good_ones(sim_factory, bus_to) -> None:
-    cell = sim_factory("--clock", "free")
-    bus = bus_to(cell)
-    c = listen(bus, cell.keys)
-    bus.declare_alive(cell.keys.alive("commander", COMMANDER))
+    cell, bus, c = commanded_cell(sim_factory, bus_to)
     key = cell.keys.arm_command("right")
     good = set_points("approach", frame_of("P1"), params(), commander=COMMANDER, mp_id=9)[1]
     wire = msgpack.unpackb(encode(good))
