@@ -38,10 +38,9 @@ a fixed clip cannot be un-fixed, hence a new cell per run). The bench's own bus
 session subscribes to events, contexts, the sim's status and both arms' state
 (buffered, drained in batches); of the 1 kHz states it keeps only the first
 (mp_id, wall_ns) per arm per new mp_id and a short ring of tick times for the
-detection latency. Runs cycle through the
-fixtures; each successful fixing gives about two reactions, and fixtures that
-need several iterations give more. All children are stopped when a run ends,
-on error and on Ctrl-C.
+detection latency. Runs cycle through the fixtures; each successful fixing
+gives about two reactions, and fixtures that need several iterations give
+more. All children are stopped when a run ends, on error and on Ctrl-C.
 """
 
 from __future__ import annotations
