@@ -329,7 +329,6 @@ class Supervisor:
         self.abort_requested = threading.Event()
         self.frame = self.frames[scene.cable.start_fixture]
         self.mp_id = 0
-        self._send_lock = threading.Lock()
         self._status_lock = threading.Lock()
         self._status_seq = 0
         self._st: dict[str, object] = dict(
@@ -391,7 +390,7 @@ class Supervisor:
 
     # ------------------------------------------------------------ plumbing
     def _next_context(self, mp: str, attempt: int) -> int:
-        """Take the next mp_id and publish its MPContext (hold ``_send_lock``)."""
+        """Take the next mp_id and publish its MPContext."""
         self.mp_id += 1
         frame = self.frame
         self._ctx.put(
@@ -411,12 +410,8 @@ class Supervisor:
         return self.mp_id
 
     def _send(self, mp: str, p: SkillParams, attempt: int, **kw: object) -> None:
-        """Publish the MP's context, then both arms' set-points (any thread)."""
-        with self._send_lock:
-            mp_id = self._next_context(mp, attempt)
-            frame = self.frame
-            for c in set_points(mp, frame, p, commander=COMMANDER, mp_id=mp_id, **kw):  # type: ignore[arg-type]
-                self._cmd[c.arm].put(c)
+        """Publish the MP's context, then both arms' set-points, applied at once."""
+        self._put_mp(mp, p, attempt, None, **kw)
         self._set(mp=mp, zeta=self.link.zeta(attempt) if self.estimation else ())
         logger.info("attempt %d: %s (h=%+.1f mm, F=%.1f N)", attempt, mp, p.height_m * 1e3, p.F_push_n)
 
@@ -427,11 +422,17 @@ class Supervisor:
         arm). Its context goes out now: the estimator keys contexts by mp_id,
         so it reads the ticks right from the switch on. Returns the mp_id.
         """
-        with self._send_lock:
-            mp_id = self._next_context(mp, attempt)
-            for c in set_points(mp, self.frame, p, commander=COMMANDER, mp_id=mp_id, **kw):  # type: ignore[arg-type]
-                self._cmd[c.arm].put(armed(c, DETECTOR, attempt, zeta))
+        mp_id = self._put_mp(mp, p, attempt, zeta, **kw)
         logger.info("attempt %d: %s armed on zeta %s", attempt, mp, list(zeta))
+        return mp_id
+
+    def _put_mp(
+        self, mp: str, p: SkillParams, attempt: int, trigger: tuple[int, ...] | None, **kw: object
+    ) -> int:
+        """The MP's context, then both arms' set-points, armed on ``trigger`` if given; its mp_id."""
+        mp_id = self._next_context(mp, attempt)
+        for c in set_points(mp, self.frame, p, commander=COMMANDER, mp_id=mp_id, **kw):  # type: ignore[arg-type]
+            self._cmd[c.arm].put(c if trigger is None else armed(c, DETECTOR, attempt, trigger))
         return mp_id
 
     def _switched(self, mp: str, mp_id: int, attempt: int) -> bool:
@@ -441,10 +442,6 @@ class Supervisor:
         self._set(mp=mp, zeta=self.link.zeta(attempt))
         logger.info("attempt %d: %s (the sim's reflex)", attempt, mp)
         return True
-
-    def _current_mp_id(self) -> int:
-        with self._send_lock:
-            return self.mp_id
 
     def _until(self, done: Callable[[], bool], sim_s: float) -> bool:
         end = self.link.sim_time() + sim_s
@@ -635,15 +632,14 @@ class Supervisor:
         step = TRACK_SPEED_M_S * TRACK_PERIOD_S
         self._set(mp="track")
         for target in interpolate(start, waypoints, step):
-            with self._send_lock:
-                mp_id = self._next_context("track", 0)
-                self._cmd[arm].put(
-                    mp_command(
-                        arm=arm, commander=COMMANDER, mp_id=mp_id, mp_name="track",
-                        frame_pos_m=frame.pos_m, frame_quat_wxyz=frame.quat_wxyz,
-                        target_pos_m=tuple(object_coords(frame, target)),
-                    )
-                )  # fmt: skip
+            mp_id = self._next_context("track", 0)
+            self._cmd[arm].put(
+                mp_command(
+                    arm=arm, commander=COMMANDER, mp_id=mp_id, mp_name="track",
+                    frame_pos_m=frame.pos_m, frame_quat_wxyz=frame.quat_wxyz,
+                    target_pos_m=tuple(object_coords(frame, target)),
+                )
+            )  # fmt: skip
             self._wait(TRACK_PERIOD_S)
         last = waypoints[-1]
         self._until(lambda: float(np.linalg.norm(self.link.hand(arm) - last)) < ARRIVED_M, TRACK_ARRIVE_S)
@@ -651,7 +647,7 @@ class Supervisor:
     def _gripper(self, arm: str, close: bool) -> None:
         self._grip[arm].put(
             GripperCommand(
-                stamp_ns=int(self.link.sim_time() * 1e9), seq=self._current_mp_id(), arm=arm,
+                stamp_ns=int(self.link.sim_time() * 1e9), seq=self.mp_id, arm=arm,
                 commander=COMMANDER, grasp=close,
             )
         )  # fmt: skip
