@@ -59,16 +59,19 @@ class CellRunner:
 
     def command(self, cmd: MPCommand) -> list[Rejection]:
         """Apply an MP set-point to its arm, or return why it was refused."""
-        if cmd.arm not in self.controllers:
-            return [Rejection("arm", f"{cmd.arm!r} is not one of {sorted(self.controllers)}")]
+        if unknown := self._unknown_arm(cmd):
+            return unknown
         _, rot = self.cell.ee_pose(cmd.arm)
         return self.controllers[cmd.arm].accept(cmd, self.cell.time_s, rot)
 
     def check(self, cmd: MPCommand) -> list[Rejection]:
         """Why ``cmd`` would be refused (empty: it may be applied), applying nothing."""
-        if cmd.arm not in self.controllers:
-            return [Rejection("arm", f"{cmd.arm!r} is not one of {sorted(self.controllers)}")]
-        return check_command(cmd, self.controllers[cmd.arm].base_pos_m)
+        return self._unknown_arm(cmd) or check_command(cmd, self.controllers[cmd.arm].base_pos_m)
+
+    def _unknown_arm(self, cmd: MPCommand) -> list[Rejection]:
+        if cmd.arm in self.controllers:
+            return []
+        return [Rejection("arm", f"{cmd.arm!r} is not one of {sorted(self.controllers)}")]
 
     def hold(self, arm: str) -> None:
         """Stop pushing and hold the current pose."""
