@@ -207,7 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--match-window-ms",
         type=float,
         default=MATCH_WINDOW_MS,
-        help=f"a context later than this after an event is not its reaction (default {MATCH_WINDOW_MS:g})",
+        help=f"an MP switch later than this after an event is not its reaction (default {MATCH_WINDOW_MS:g})",
     )
     y.add_argument("--json", action="store_true", help="print one JSON document")
     w = sub.add_parser("sweep", help="the route with every fixture at one unseen dz, for several dz")

@@ -67,14 +67,14 @@ CELL = "bench"
 ARMS = ("left", "right")
 TARGET_REACTION_P99_MS = 2.0
 DEFAULT_FIXTURES = ("P4", "P3")  # P4: nominal, one iteration; P3: blocked first, 2-3 iterations
-MATCH_WINDOW_MS = 100.0  # a context later than this after an event is not a reaction to it
+MATCH_WINDOW_MS = 100.0  # a switch later than this after an event is not a reaction to it
 START_TIMEOUT_S = 60.0  # sim and estimator up
 RUN_TIMEOUT_S = 240.0  # one supervisor run, default
 POLL_S = 0.05  # how often the run loop checks whether the supervisor has exited [s]
 PERIOD_NS = 1_000_000  # the sim's control period (the scene's 1 kHz) [ns]
 TICK_RING = 5000  # ticks of ArmState.wall_ns kept for the detection latency (5 s at 1 kHz)
 STATE_BUFFER = 5000  # arm states held between the run loop's drains (2.5 s of both arms)
-# the reaction the supervisor answers each cci transition with: new state -> MP
+# the switch the skill answers each cci transition with: new state -> MP
 REACTIONS = {1: "pause", 0: "fixed"}
 
 
@@ -91,15 +91,6 @@ class EventRecord:
     mp_id: int  # set-point in force at that tick
     attempt: int
     detection_ns: int | None = None  # wall_ns minus the tick's ArmState.wall_ns (later arm)
-
-
-@dataclass(frozen=True)
-class ContextRecord:
-    """One MPContext as heard by the bench."""
-
-    wall_ns: int  # supervisor publish time [ns]
-    mp_id: int
-    mp_name: str
 
 
 @dataclass(frozen=True)
@@ -155,7 +146,7 @@ class Collector:
 
     lock: threading.Lock = field(default_factory=threading.Lock)
     events: list[EventRecord] = field(default_factory=list)
-    contexts: list[ContextRecord] = field(default_factory=list)
+    mp_names: dict[int, str] = field(default_factory=dict)  # from the supervisor's MPContext
     # mp_id -> arm -> (wall_ns, stamp_ns) of that arm's first ArmState with this mp_id
     first_state: dict[int, dict[str, tuple[int, int]]] = field(default_factory=dict)
     # mp_id -> arm -> SimStatus.wall_ns of the sim's "reflex" report: when it applied the switch
@@ -197,7 +188,7 @@ class Collector:
 
     def on_context(self, m: MPContext) -> None:
         with self.lock:
-            self.contexts.append(ContextRecord(m.wall_ns, m.mp_id, m.mp_name))
+            self.mp_names[m.mp_id] = m.mp_name
 
     def _resolve(self, i: int, tick_wall_ns: int) -> None:
         e = self.events[i]
@@ -207,11 +198,11 @@ class Collector:
 
     def snapshot(
         self,
-    ) -> tuple[list[EventRecord], list[ContextRecord], FirstStates, dict[int, dict[str, int]]]:
+    ) -> tuple[list[EventRecord], dict[int, str], FirstStates, dict[int, dict[str, int]]]:
         with self.lock:
             return (
                 list(self.events),
-                list(self.contexts),
+                dict(self.mp_names),
                 {k: dict(v) for k, v in self.first_state.items()},
                 {k: dict(v) for k, v in self.applied.items()},
             )
@@ -232,7 +223,7 @@ def switches(first_state: dict[int, dict[str, tuple[int, int]]]) -> list[Switch]
 
 def match(
     events: Sequence[EventRecord],
-    contexts: Sequence[ContextRecord],
+    mp_names: dict[int, str],
     first_state: dict[int, dict[str, tuple[int, int]]],
     window_ns: int = int(MATCH_WINDOW_MS * 1e6),
     period_ns: int = PERIOD_NS,
@@ -242,9 +233,9 @@ def match(
 
     It counts when that MP is the expected one for the new state and comes
     within ``window_ns``. A switch answers at most one event (the earliest).
-    ``applied``: mp_id -> arm -> when the sim applied it as a reflex.
+    ``mp_names``: mp_id -> MP name; ``applied``: mp_id -> arm -> when the sim
+    applied it as a reflex.
     """
-    context = {c.mp_id: c for c in contexts}
     applied = applied or {}
     done = switches(first_state)
     done_first = [w.first_ns for w in done]
@@ -252,7 +243,7 @@ def match(
     samples: list[Sample] = []
     unmatched: list[Unmatched] = []
     for e in sorted(events, key=lambda e: e.wall_ns):
-        during = context[e.mp_id].mp_name if e.mp_id in context else "?"
+        during = mp_names.get(e.mp_id, "?")
         want = REACTIONS[e.state]
 
         def miss(reason: str, late: bool = False, e: EventRecord = e, during: str = during) -> None:
@@ -263,8 +254,7 @@ def match(
             miss("no MP switch after the event")
             continue
         w = done[i]
-        c = context.get(w.mp_id)
-        name = c.mp_name if c is not None else "?"
+        name = mp_names.get(w.mp_id, "?")
         gap_ms = (w.last_ns - e.wall_ns) / 1e6
         if name != want:
             miss(f"next switch to {name!r} after {gap_ms:.1f} ms, not {want!r}")
@@ -399,8 +389,8 @@ def run_once(
                 col.on_state(m)
     finally:
         codes = stop_all(children)
-    events, contexts, first_state, applied = col.snapshot()
-    samples, unmatched = match(events, contexts, first_state, int(window_ms * 1e6), applied=applied)
+    events, mp_names, first_state, applied = col.snapshot()
+    samples, unmatched = match(events, mp_names, first_state, int(window_ms * 1e6), applied=applied)
     return RunResult(fixture, seed, sup_exit, codes, time.monotonic() - t0, samples, unmatched, len(events))
 
 
