@@ -23,6 +23,7 @@ from collections import deque
 import numpy as np
 
 from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
+from common.cli import add_log_level, refuse, start_logging
 from common.errors import ClipFixError
 from common.keys import Keys
 from common.messages import (
@@ -235,21 +236,20 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"SCHED_FIFO priority of the thread that processes ticks, 0 for none "
         f"(default {RT_PRIORITY}; refused without privileges, then normal priority)",
     )
-    p.add_argument("--log-level", default="INFO")
+    add_log_level(p)
     add_bus_arguments(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    start_logging(args.log_level)
     try:
         keys = Keys(args.cell)
         config = EstimatorConfig(window_s=args.window_ms * 1e-3, E=args.E, Z=args.Z, F_c_n=args.F_c)
         bus_config = BusConfig.from_args(args)
     except ClipFixError as exc:
-        print(f"clipfix-estimator: {exc}", file=sys.stderr)
-        return 2
+        return refuse("clipfix-estimator", exc)
     logger.info("config %s", config)
     logger.info("bus %s, cell %s", bus_config, args.cell)
     with Shutdown() as shutdown, ZenohBus(bus_config) as bus:

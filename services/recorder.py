@@ -19,6 +19,7 @@ import threading
 import time
 
 from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
+from common.cli import add_log_level, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.record import FLUSH_EVERY, RecordWriter
@@ -118,14 +119,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=FLUSH_EVERY,
         help=f"records between flushes to the OS, what a crash may lose (default {FLUSH_EVERY})",
     )
-    p.add_argument("--log-level", default="INFO")
+    add_log_level(p)
     add_bus_arguments(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    start_logging(args.log_level)
     try:
         keys = Keys(args.cell)
         bus_config = BusConfig.from_args(args)
@@ -133,8 +134,7 @@ def main(argv: list[str] | None = None) -> int:
             args.out, args.cell, args.note, flush_every=args.flush_every, overwrite=args.overwrite
         )
     except ClipFixError as exc:
-        print(f"clipfix-recorder: {exc}", file=sys.stderr)
-        return 2
+        return refuse("clipfix-recorder", exc)
     recorder = Recorder(writer, args.max_queue)
     logger.info(
         "recording %s to %s (queue %d samples, flush every %d records)",

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.bus import DEFAULT_ENDPOINT, Bus, BusConfig, Shutdown, ZenohBus, add_bus_arguments
+from common.cli import add_log_level, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import (
@@ -492,14 +493,14 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"SCHED_FIFO priority of the 1 kHz loop, 0 for none (default {RT_PRIORITY}; "
         "refused without privileges, then the loop runs at normal priority)",
     )
-    p.add_argument("--log-level", default="INFO")
+    add_log_level(p)
     add_bus_arguments(p, default_listen=(DEFAULT_ENDPOINT,), default_connect=())
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    start_logging(args.log_level)
     try:
         scene = load_scene(args.scene)
         if args.start_fixture is not None:
@@ -508,8 +509,7 @@ def main(argv: list[str] | None = None) -> int:
         config = BusConfig.from_args(args)
         shape_every_ticks(args.shape_hz, scene.control_period_s)  # refuse a bad rate before starting
     except ClipFixError as exc:
-        print(f"clipfix-sim: {exc}", file=sys.stderr)
-        return 2
+        return refuse("clipfix-sim", exc)
     logger.info("scene %s: %s", scene.name, scene)
     logger.info("bus %s, cell %s, clock %s, shape %g Hz", config, args.cell, args.clock, args.shape_hz)
     cell = Cell(scene, seed=args.seed)

@@ -43,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from common.bus import BusConfig, Inbox, Shutdown, ZenohBus, add_bus_arguments
+from common.cli import add_log_level, refuse, start_logging
 from common.errors import ClipFixError
 from common.frames import insertion_axis, quat_to_mat
 from common.keys import Keys
@@ -785,7 +786,7 @@ def build_parser() -> argparse.ArgumentParser:
         sub.choices[name] = q
     for q in sub.choices.values():
         q.add_argument("--cell", default="cell0")
-        q.add_argument("--log-level", default="INFO")
+        add_log_level(q)
         add_bus_arguments(q)
     return p
 
@@ -825,7 +826,7 @@ def vars_of(m: SupervisorStatus) -> dict[str, object]:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    start_logging(args.log_level)
     try:
         keys = Keys(args.cell)
         config = BusConfig.from_args(args)
@@ -837,8 +838,7 @@ def main(argv: list[str] | None = None) -> int:
         route = [args.fixture] if args.fixture else [f.name for f in scene.fixtures]
         start = route[0]
     except ClipFixError as exc:
-        print(f"clipfix-supervisor: {exc}", file=sys.stderr)
-        return 2
+        return refuse("clipfix-supervisor", exc)
     estimation = not args.no_estimation
     needed = [keys.alive("sim", "sim")] + ([keys.alive("estimator", "estimator")] if estimation else [])
     if len(route) > 1:

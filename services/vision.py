@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from common.bus import Bus, BusConfig, Shutdown, ZenohBus, add_bus_arguments
+from common.cli import add_log_level, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import CableShape
@@ -138,14 +139,14 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"least age of the shape shown [ms] (default {d.latency_s * 1e3:g})",
     )
     p.add_argument("--seed", type=int, default=0, help="noise seed (default: 0)")
-    p.add_argument("--log-level", default="INFO")
+    add_log_level(p)
     add_bus_arguments(p)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    start_logging(args.log_level)
     try:
         keys = Keys(args.cell)
         config = VisionConfig(
@@ -155,8 +156,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.seed < 0:
             raise ConfigError("seed", args.seed, "must be >= 0")
     except ClipFixError as exc:
-        print(f"clipfix-vision: {exc}", file=sys.stderr)
-        return 2
+        return refuse("clipfix-vision", exc)
     logger.info("config %s, seed %d", config, args.seed)
     logger.info("bus %s, cell %s", bus_config, args.cell)
     with Shutdown() as shutdown, ZenohBus(bus_config) as bus:

@@ -1,0 +1,37 @@
+"""What every ClipFix process's command line shares: the log level and format,
+and the exit status for bad input.
+
+    p = argparse.ArgumentParser(prog="clipfix-x")
+    add_log_level(p)
+    args = p.parse_args()
+    start_logging(args.log_level)
+    try:
+        config = ...                       # may raise ClipFixError
+    except ClipFixError as exc:
+        return refuse("clipfix-x", exc)    # one line on stderr, exit 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+EXIT_BAD_INPUT = 2  # a wrong option value or a missing file: nothing was started
+LOG_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
+
+
+def add_log_level(parser: argparse.ArgumentParser) -> None:
+    """``--log-level`` (default INFO)."""
+    parser.add_argument("--log-level", default="INFO")
+
+
+def start_logging(level: str) -> None:
+    """Log to stderr in the format every process uses (the launcher prefixes each line)."""
+    logging.basicConfig(level=level, format=LOG_FORMAT)
+
+
+def refuse(prog: str, exc: Exception) -> int:
+    """Say on stderr why ``prog`` will not start; returns the exit status for it."""
+    print(f"{prog}: {exc}", file=sys.stderr)
+    return EXIT_BAD_INPUT
