@@ -285,7 +285,8 @@ class Message:
             value = fields[name]
             if is_array:
                 if value.dtype.kind == "f":
-                    total += float(value.sum())
+                    # Python's sum of the floats: a third of what numpy's costs on arrays this small.
+                    total += sum(value.ravel().tolist())
             elif isinstance(value, float):  # np.float64 is a float too
                 total += value
             object.__setattr__(msg, name, value)

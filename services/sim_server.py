@@ -43,7 +43,7 @@ from common.messages import (
 )
 from sim.physics import Cell
 from sim.reflex import Reflexes
-from sim.robot import Rejection
+from sim.robot import Prepared, Rejection
 from sim.runner import ArmSnapshot, CellRunner
 from sim.scene import load_scene
 
@@ -192,7 +192,7 @@ class SimServer:
         self._events_in = bus.queue(
             keys.estimator_events(), maxlen=INBOX_DEPTH, keep_latest=False, expect=ContactEvent
         )
-        self.reflexes = Reflexes()
+        self.reflexes: Reflexes[Prepared] = Reflexes()
         self._lock = threading.Lock()
         self._alive: set[str] = set()
         self._lost: deque[tuple[str, int]] = deque()
@@ -276,19 +276,24 @@ class SimServer:
                         mp_id=cmd.mp_id,
                     )
                     continue
-                armed = bool(cmd.trigger_detector)
-                if not self._reject(cmd, self.runner.check(cmd) if armed else self.runner.command(cmd)):
-                    if armed:
-                        self.reflexes.arm(cmd)
-                    else:
-                        self.reflexes.disarm(arm)
-                    self._note_commander(cmd.commander)
+                ready, problems = self.runner.prepare(cmd)
+                if ready is None:
+                    self._reject(cmd, problems)
+                    continue
+                if cmd.trigger_detector:
+                    self.reflexes.arm(cmd, ready)
+                else:
+                    self.runner.switch(ready)
+                    self.reflexes.disarm(arm)
+                self._note_commander(cmd.commander)
+        # Armed commands were checked and resolved on arrival: firing only switches.
         fired = self.reflexes.fire(self._events_in.drain())
-        applied = [cmd for cmd in fired if not self._reject(cmd, self.runner.command(cmd))]
-        return applied, time.monotonic_ns()
+        for ready in fired:
+            self.runner.switch(ready)
+        return [ready.cmd for ready in fired], time.monotonic_ns()
 
-    def _reject(self, cmd: MPCommand, problems: list[Rejection]) -> bool:
-        """Report ``problems`` of ``cmd`` on the status key; True if there were any."""
+    def _reject(self, cmd: MPCommand, problems: list[Rejection]) -> None:
+        """Report ``problems`` of ``cmd`` on the status key."""
         for p in problems:
             self.status(
                 "error",
@@ -298,7 +303,6 @@ class SimServer:
                 field=p.field,
                 mp_id=cmd.mp_id,
             )
-        return bool(problems)
 
     def _note_commander(self, commander: str) -> None:
         with self._lock:

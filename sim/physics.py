@@ -87,6 +87,18 @@ class ClipTruth(NamedTuple):
     force_n: np.ndarray  # magnitude of the total cable-clip contact force [N]
     resist_y_n: np.ndarray  # that force on the cable along -y of the clip frame [N]
 
+    def then(self, later: ClipTruth) -> ClipTruth:
+        """This window of ticks and a ``later`` one as one: a contact or a force
+        seen in either counts, the largest force is kept, the pocket is ``later``'s."""
+        return ClipTruth(
+            self.touching_opening | later.touching_opening,
+            self.touching_base | later.touching_base,
+            later.in_pocket,
+            self.at_rear_wall | later.at_rear_wall,
+            np.maximum(self.force_n, later.force_n),
+            np.maximum(self.resist_y_n, later.resist_y_n),
+        )
+
 
 class ArmKinematics(NamedTuple):
     """One arm's state after a step, computed once and shared by its users.

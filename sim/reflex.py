@@ -25,10 +25,13 @@ callback; it needs nothing of the physics.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import Generic, TypeVar
 
 import numpy as np
 
 from common.messages import ContactEvent, MPCommand
+
+T = TypeVar("T")
 
 
 def fires(cmd: MPCommand, event: ContactEvent) -> bool:
@@ -42,31 +45,38 @@ def fires(cmd: MPCommand, event: ContactEvent) -> bool:
     )
 
 
-class Reflexes:
-    """The armed commands of every arm (see the module docstring)."""
+class Reflexes(Generic[T]):
+    """The armed commands of every arm (see the module docstring).
+
+    Each is held with ``ready``, what the loop switches to when it fires: the
+    sim keeps the command already checked and resolved (``sim.robot.Prepared``),
+    so firing costs the tick no checks.
+    """
 
     def __init__(self) -> None:
-        self._armed: dict[str, MPCommand] = {}
+        self._armed: dict[str, tuple[MPCommand, T]] = {}
 
-    def arm(self, cmd: MPCommand) -> None:
+    def arm(self, cmd: MPCommand, ready: T) -> None:
         """Hold ``cmd`` (which has a trigger) for its arm, replacing what was armed."""
         if not cmd.trigger_detector:
             raise ValueError(f"mp_id={cmd.mp_id} has no trigger: apply it, do not arm it")
-        self._armed[cmd.arm] = cmd
+        self._armed[cmd.arm] = (cmd, ready)
 
-    def disarm(self, arm: str) -> MPCommand | None:
+    def disarm(self, arm: str) -> T | None:
         """Drop what ``arm`` holds armed (a command without a trigger arrived)."""
-        return self._armed.pop(arm, None)
+        held = self._armed.pop(arm, None)
+        return None if held is None else held[1]
 
-    def armed(self, arm: str) -> MPCommand | None:
-        return self._armed.get(arm)
+    def armed(self, arm: str) -> T | None:
+        held = self._armed.get(arm)
+        return None if held is None else held[1]
 
-    def fire(self, events: Iterable[ContactEvent]) -> list[MPCommand]:
-        """The armed commands these events fire, in arm order; they are disarmed."""
-        out: list[MPCommand] = []
+    def fire(self, events: Iterable[ContactEvent]) -> list[T]:
+        """What the armed commands these events fire hold, in arm order; they are disarmed."""
+        out: list[T] = []
         for event in events:
-            for arm, cmd in list(self._armed.items()):
+            for arm, (cmd, ready) in list(self._armed.items()):
                 if fires(cmd, event):
                     del self._armed[arm]
-                    out.append(cmd)
+                    out.append(ready)
         return out

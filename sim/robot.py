@@ -88,6 +88,58 @@ def check_command(cmd: MPCommand, base_pos_m: np.ndarray) -> list[Rejection]:
     return out
 
 
+@dataclass(frozen=True)
+class Prepared:
+    """A command checked and resolved into the loop's terms, ready to switch to.
+
+    Everything that does not depend on the instant of the switch is computed
+    here, when the command arrives, so that a reflex firing on an event costs
+    the loop a few microseconds (``ArmController.switch``), not a check.
+    Read-only: one ``Prepared`` may be switched to more than once.
+    """
+
+    cmd: MPCommand
+    frame_rot: np.ndarray  # (3, 3) object frame, world
+    target_rot: np.ndarray  # (3, 3) target orientation, world
+    flipped_rot: np.ndarray  # (3, 3) the same grasp turned half a turn about z
+    target_m: np.ndarray  # (3,) target position, world
+    velocity_world: np.ndarray | None  # (3,) [m/s], None: a fixed target
+    force_obj: np.ndarray  # (3,) constant feed-forward, object frame [N]
+    gains: ImpedanceSetpoint  # the impedance gains (its pose is the unflipped target)
+
+
+def prepare(cmd: MPCommand, base_pos_m: np.ndarray) -> tuple[Prepared | None, list[Rejection]]:
+    """``cmd`` resolved for an arm based at ``base_pos_m``, or None and every limit it breaks."""
+    problems = check_command(cmd, base_pos_m)
+    if problems:
+        return None, problems
+    frame_rot = quat_to_mat(cmd.frame_quat_wxyz)
+    target_rot = frame_rot @ quat_to_mat(cmd.target_quat_wxyz)
+    target = cmd.frame_pos_m + frame_rot @ cmd.target_pos_m
+    v = frame_rot @ np.asarray(cmd.velocity_m_s, dtype=float)
+    gains = ImpedanceSetpoint.make(
+        target,
+        target_rot,
+        frame_rot,
+        cmd.stiffness_n_m,
+        cmd.rot_stiffness_nm_rad,
+        float(cmd.damping_ratio),
+    )
+    ready = Prepared(
+        cmd=cmd,
+        frame_rot=frame_rot,
+        target_rot=target_rot,
+        flipped_rot=target_rot @ _FLIP_Z,
+        target_m=target,
+        velocity_world=v if np.any(v) else None,
+        force_obj=np.array(cmd.force_n, dtype=float),
+        gains=gains,
+    )
+    for a in (frame_rot, target_rot, ready.flipped_rot, target, v, ready.force_obj):
+        a.setflags(write=False)
+    return ready, []
+
+
 class ArmController:
     """One arm's 1 kHz loop state.
 
@@ -134,33 +186,36 @@ class ArmController:
 
     def accept(self, cmd: MPCommand, now_s: float, rot_now: np.ndarray) -> list[Rejection]:
         """Apply ``cmd`` from now on, or return why not (the old set-point stays)."""
-        problems = check_command(cmd, self.base_pos_m)
-        if problems:
-            return problems
-        frame_rot = quat_to_mat(cmd.frame_quat_wxyz)
-        target_rot = frame_rot @ quat_to_mat(cmd.target_quat_wxyz)
+        ready, problems = prepare(cmd, self.base_pos_m)
+        if ready is not None:
+            self.switch(ready, now_s, rot_now)
+        return problems
+
+    def switch(self, ready: Prepared, now_s: float, rot_now: np.ndarray) -> None:
+        """Apply a prepared set-point from now on: a few microseconds, no checks left."""
+        cmd = ready.cmd
         # Of the two equivalent grasps, aim for the one nearer the hand now.
-        flipped = target_rot @ _FLIP_Z
-        if np.trace(flipped.T @ rot_now) > np.trace(target_rot.T @ rot_now):
-            target_rot = flipped
+        target_rot = ready.target_rot
+        if np.trace(ready.flipped_rot.T @ rot_now) > np.trace(target_rot.T @ rot_now):
+            target_rot = ready.flipped_rot
+        gains = ready.gains
         self.cmd = cmd
-        self._force_obj = np.array(cmd.force_n, dtype=float)
-        v = frame_rot @ np.asarray(cmd.velocity_m_s, dtype=float)
-        self._velocity_world = v if np.any(v) else None
+        self._force_obj = ready.force_obj
+        self._velocity_world = ready.velocity_world
         self.mp_id = cmd.mp_id
         self.commander = cmd.commander
         self._t0 = now_s
-        self._frame_rot = frame_rot
-        self._target = cmd.frame_pos_m + frame_rot @ cmd.target_pos_m
-        self._sp = ImpedanceSetpoint.make(
-            self._target,
-            target_rot,
-            frame_rot,
-            cmd.stiffness_n_m,
-            cmd.rot_stiffness_nm_rad,
-            float(cmd.damping_ratio),
+        self._frame_rot = ready.frame_rot
+        self._target = ready.target_m.copy()
+        # The gains are shared, never written; pos_m and force_world_n are per switch.
+        self._sp = ImpedanceSetpoint(
+            pos_m=self._target.copy(),
+            rot=target_rot,
+            frame6=gains.frame6,
+            stiffness6=gains.stiffness6,
+            damping6=gains.damping6,
+            force_world_n=np.zeros(3),
         )
-        return []
 
     # ------------------------------------------------------------------ ticks
     def feedforward_obj(self, now_s: float) -> np.ndarray:

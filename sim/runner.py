@@ -13,7 +13,7 @@ import numpy as np
 
 from common.messages import MPCommand
 from sim.physics import Cell
-from sim.robot import ArmController, Rejection, check_command
+from sim.robot import ArmController, Prepared, Rejection, prepare
 
 # control_command_success_rate is taken over this many recent ticks, as
 # libfranka does over its last 100 commands.
@@ -59,14 +59,21 @@ class CellRunner:
 
     def command(self, cmd: MPCommand) -> list[Rejection]:
         """Apply an MP set-point to its arm, or return why it was refused."""
-        if unknown := self._unknown_arm(cmd):
-            return unknown
-        _, rot = self.cell.ee_pose(cmd.arm)
-        return self.controllers[cmd.arm].accept(cmd, self.cell.time_s, rot)
+        ready, problems = self.prepare(cmd)
+        if ready is not None:
+            self.switch(ready)
+        return problems
 
-    def check(self, cmd: MPCommand) -> list[Rejection]:
-        """Why ``cmd`` would be refused (empty: it may be applied), applying nothing."""
-        return self._unknown_arm(cmd) or check_command(cmd, self.controllers[cmd.arm].base_pos_m)
+    def prepare(self, cmd: MPCommand) -> tuple[Prepared | None, list[Rejection]]:
+        """``cmd`` checked and resolved for :meth:`switch`, or None and why it was refused."""
+        if unknown := self._unknown_arm(cmd):
+            return None, unknown
+        return prepare(cmd, self.controllers[cmd.arm].base_pos_m)
+
+    def switch(self, ready: Prepared) -> None:
+        """Apply a prepared set-point to its arm from this tick on."""
+        _, rot = self.cell.ee_pose(ready.cmd.arm)
+        self.controllers[ready.cmd.arm].switch(ready, self.cell.time_s, rot)
 
     def _unknown_arm(self, cmd: MPCommand) -> list[Rejection]:
         if cmd.arm in self.controllers:

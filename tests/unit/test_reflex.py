@@ -55,10 +55,15 @@ def test_only_the_named_detector_attempt_and_sequence_fire() -> None:
     assert not fires(command(), event(3, [0, 1]))  # no trigger: never armed
 
 
+def hold(r: Reflexes[MPCommand], cmd: MPCommand) -> None:
+    """Arm ``cmd`` with itself as what fires (the sim holds it prepared)."""
+    r.arm(cmd, cmd)
+
+
 def test_an_event_fires_both_arms_once_and_disarms_them() -> None:
-    r = Reflexes()
-    r.arm(armed(command("left"), "cci", 1, (0, 1)))
-    r.arm(armed(command("right"), "cci", 1, (0, 1)))
+    r: Reflexes[MPCommand] = Reflexes()
+    hold(r, armed(command("left"), "cci", 1, (0, 1)))
+    hold(r, armed(command("right"), "cci", 1, (0, 1)))
     assert r.fire([event(1, [0, 1, 0])]) == []
     fired = r.fire([event(1, [0, 1])])
     assert [c.arm for c in fired] == ["left", "right"]
@@ -67,9 +72,9 @@ def test_an_event_fires_both_arms_once_and_disarms_them() -> None:
 
 
 def test_a_later_armed_command_replaces_the_earlier_one_and_disarm_drops_it() -> None:
-    r = Reflexes()
-    r.arm(armed(command(mp_id=7), "cci", 1, (0, 1)))
-    r.arm(armed(command(mp_id=8), "cci", 1, (0, 1, 0)))
+    r: Reflexes[MPCommand] = Reflexes()
+    hold(r, armed(command(mp_id=7), "cci", 1, (0, 1)))
+    hold(r, armed(command(mp_id=8), "cci", 1, (0, 1, 0)))
     assert r.fire([event(1, [0, 1])]) == []
     r.disarm("left")
     assert r.fire([event(1, [0, 1, 0])]) == []
@@ -77,4 +82,4 @@ def test_a_later_armed_command_replaces_the_earlier_one_and_disarm_drops_it() ->
 
 def test_a_command_without_a_trigger_cannot_be_armed() -> None:
     with pytest.raises(ValueError, match="no trigger"):
-        Reflexes().arm(command())
+        Reflexes().arm(command(), None)

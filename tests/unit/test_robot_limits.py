@@ -29,6 +29,7 @@ from sim.robot import (
     PANDA_REACH_M,
     ArmController,
     check_command,
+    prepare,
 )
 
 SEED = 20250117
@@ -210,6 +211,44 @@ def test_a_refused_command_leaves_a_holding_arm_holding() -> None:
     assert ctl.accept(command(mp_id=5, damping_ratio=-1.0), 1.0, np.eye(3))
     assert ctl.holding
     assert ctl.mp_id == 0
+
+
+def test_prepare_refuses_what_accept_refuses_and_applies_nothing() -> None:
+    bad = command(stiffness_n_m=(2 * MAX_STIFFNESS_N_M, 0.0, 0.0))
+    ready, problems = prepare(bad, BASE_POS_M)
+    assert ready is None
+    assert problems == check_command(bad, BASE_POS_M)
+    assert [p.field for p in problems] == ["stiffness_n_m"]
+
+
+def test_a_prepared_set_point_switched_later_is_the_one_accept_applies_then() -> None:
+    cmd = command(mp_id=6, force_n=(0.0, 2.0, 0.0), velocity_m_s=(0.0, 0.01, 0.0))
+    ready, problems = prepare(cmd, BASE_POS_M)
+    assert ready is not None and problems == []
+    rot_now = rot_z(0.3)
+    kin = kinematics(np.random.default_rng(SEED))
+    accepted, switched = controller(), controller()
+    assert accepted.accept(cmd, 2.0, rot_now) == []
+    switched.switch(ready, 2.0, rot_now)
+    assert switched.cmd is cmd and switched.mp_id == 6
+    for t_s in (2.0, 2.001, 2.002):  # the velocity moves the target each tick
+        np.testing.assert_array_equal(accepted.torques(t_s, 0.001, kin), switched.torques(t_s, 0.001, kin))
+
+
+def test_a_prepared_set_point_is_read_only_and_can_be_switched_to_again() -> None:
+    ready, _ = prepare(command(velocity_m_s=(0.0, 0.01, 0.0)), BASE_POS_M)
+    assert ready is not None
+    target = ready.target_m.copy()
+    with pytest.raises(ValueError, match="read-only"):
+        ready.target_m[0] = 1.0
+    ctl = controller()
+    kin = kinematics(np.random.default_rng(SEED))
+    ctl.switch(ready, 1.0, np.eye(3))
+    first = [ctl.torques(1.0 + k * 0.001, 0.001, kin) for k in range(3)]
+    np.testing.assert_array_equal(ready.target_m, target)  # the moving target is the arm's own
+    ctl.switch(ready, 1.0, np.eye(3))
+    again = [ctl.torques(1.0 + k * 0.001, 0.001, kin) for k in range(3)]
+    np.testing.assert_array_equal(np.array(first), np.array(again))
 
 
 T0_S = 5.0
