@@ -542,10 +542,15 @@ class GripperCommand(Message):
 
 @message("clip_truth")
 class ClipTruth(Message):
-    """Ground-truth contact state of the cable with every clip; evaluation only."""
+    """Ground-truth contact state of the cable with every clip; evaluation only.
 
-    stamp_ns: int  # sim time [ns]
-    seq: int  # sim tick number
+    The sim sends one per window of ticks (``--truth-hz``, every tick at 1000):
+    a contact seen in any tick of the window counts, ``force_n`` is the
+    window's largest, ``in_pocket`` is the state at its last tick.
+    """
+
+    stamp_ns: int  # sim time of the window's last tick [ns]
+    seq: int  # sim tick number of the window's last tick
     clips: tuple[str, ...]  # clip names; every array below has one entry per clip
     touching_opening: BoolArray = bool_array(-1)  # cable touches the clip's compliant fingers
     touching_base: BoolArray = bool_array(-1)  # cable touches the base below the opening

@@ -17,7 +17,7 @@ recording:
 
 Which ticks the core is fed: the ones the online estimator processed, in seq
 order. The recorder is a third party on the bus and sees the cell from its own
-seat: state, truth and indicators are best-effort express topics, so under
+seat: state, truth and indicators are best-effort (droppable) topics, so under
 load each subscriber loses a few samples of its own, and samples from
 different publishers may arrive in another order. The core keeps running sums
 from its first tick on, so one tick fed that the estimator did not process (or

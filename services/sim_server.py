@@ -3,9 +3,9 @@
 It runs the arms' own 1 kHz loop (``sim.runner.CellRunner``), takes MP
 set-points and gripper commands from the bus, holds the set-points armed with a
 trigger and switches to them itself on the estimator's contact events
-(``sim.reflex``), publishes each arm's state and
-the clips' ground truth every tick and the cable's true shape at ``shape_hz``
-of sim time (the vision stub's input), and enforces the cell's safety rules:
+(``sim.reflex``), publishes each arm's state every tick, the clips' ground
+truth at ``truth_hz`` and the cable's true shape at ``shape_hz`` of sim time
+(the vision stub's input), and enforces the cell's safety rules:
 refused commands are reported on the status key and leave the last valid
 set-point in force; an arm whose commander's liveliness token disappears stops
 pushing and holds.
@@ -41,7 +41,7 @@ from common.messages import (
     MPCommand,
     SimStatus,
 )
-from sim.physics import Cell
+from sim.physics import Cell, ClipContacts
 from sim.reflex import Reflexes
 from sim.robot import Prepared, Rejection
 from sim.runner import ArmSnapshot, CellRunner
@@ -71,20 +71,26 @@ RT_PRIORITY = 0
 # Rate of the true cable shape in sim time [Hz]: twice the vision stub's 30 Hz,
 # so what it shows is at most one shape period (17 ms) older than its latency.
 SHAPE_HZ = 60.0
-SHAPE_HZ_MAX = 1000.0
+# Rate of the clips' ground truth in sim time [Hz]. Contacts are taken every
+# tick and sent as a window (a contact or a force seen in any of its ticks
+# counts), so a lower rate loses no touch; the pocket test is taken once per
+# window. The truth is for evaluation only, and each message a tick sends
+# costs the sim's loop tens of microseconds of CPU.
+TRUTH_HZ = 100.0
+RATE_HZ_MAX = 1000.0
 
 
-def shape_every_ticks(shape_hz: float, control_period_s: float) -> int:
-    """Ticks between two true-shape publications; 0 when ``shape_hz`` is 0 (off).
+def every_ticks(name: str, hz: float, control_period_s: float) -> int:
+    """Ticks between two publications at ``hz`` of sim time; 0 when ``hz`` is 0 (off).
 
     Raises:
-        ConfigError: ``shape_hz`` is not within [0, 1000] Hz.
+        ConfigError: ``hz`` is not within [0, 1000] Hz (the error names ``name``).
     """
-    if not 0.0 <= shape_hz <= SHAPE_HZ_MAX:  # also refuses NaN
-        raise ConfigError("shape_hz", shape_hz, f"must be within [0, {SHAPE_HZ_MAX:g}] Hz (0: off)")
-    if shape_hz == 0.0:
+    if not 0.0 <= hz <= RATE_HZ_MAX:  # also refuses NaN
+        raise ConfigError(name, hz, f"must be within [0, {RATE_HZ_MAX:g}] Hz (0: off)")
+    if hz == 0.0:
         return 0
-    return max(1, round(1.0 / (shape_hz * control_period_s)))
+    return max(1, round(1.0 / (hz * control_period_s)))
 
 
 def make_realtime(priority: int) -> list[str]:
@@ -144,12 +150,13 @@ class SimServer:
         bus: an open bus.
         keys: the cell's key expressions.
         realtime: pace ticks at the control period (else run free).
-        publish_truth: also publish the clips' ground truth every tick.
+        truth_hz: rate of the clips' ground truth in sim time [Hz], each a
+            window of the ticks since the last (``ClipTruth.then``); 0: not published.
         rt_priority: SCHED_FIFO priority of the loop, 0 for none.
         shape_hz: rate of the true cable shape in sim time [Hz]; 0: not published.
 
     Raises:
-        ConfigError: ``shape_hz`` is out of range (see :func:`shape_every_ticks`).
+        ConfigError: ``truth_hz`` or ``shape_hz`` is out of range (see :func:`every_ticks`).
     """
 
     def __init__(
@@ -159,20 +166,25 @@ class SimServer:
         keys: Keys,
         *,
         realtime: bool = True,
-        publish_truth: bool = True,
+        truth_hz: float = TRUTH_HZ,
         rt_priority: int = 0,
         shape_hz: float = SHAPE_HZ,
     ) -> None:
-        self._shape_every = shape_every_ticks(shape_hz, runner.cell.scene.control_period_s)
+        period = runner.cell.scene.control_period_s
+        self._truth_every = every_ticks("truth_hz", truth_hz, period)
+        self._shape_every = every_ticks("shape_hz", shape_hz, period)
         self.runner = runner
         self.bus = bus
         self.keys = keys
         self.realtime = realtime
-        self.publish_truth = publish_truth
         self.rt_priority = rt_priority
         self.arms = tuple(runner.controllers)
-        self._pub_state = {a: bus.publisher(keys.arm_state(a), express=True) for a in self.arms}
-        self._pub_truth = bus.publisher(keys.sim_truth(), express=True)
+        # Batched, not express: the tick's messages leave in one write. Measured
+        # with three subscriber processes, three express puts a tick cost the
+        # loop 176 us of CPU and arrive p50 0.29 ms later; batched, 98 us and 0.18 ms.
+        self._pub_state = {a: bus.publisher(keys.arm_state(a)) for a in self.arms}
+        self._pub_truth = bus.publisher(keys.sim_truth()) if self._truth_every else None
+        self._contacts: ClipContacts | None = None  # the truth window's so far
         # Latest-value topic: batched (not express) and droppable, as a camera frame is.
         self._pub_shape = bus.publisher(keys.sim_shape()) if self._shape_every else None
         self._pub_status = bus.publisher(keys.sim_status(), drop=False)
@@ -362,21 +374,27 @@ class SimServer:
                     wall_ns=time.monotonic_ns(),
                 )
             )
-        if self.publish_truth:
+        if self._pub_truth is not None:
             cell = self.runner.cell
-            t = cell.clip_truth()
-            self._pub_truth.put(
-                ClipTruth.from_arrays(
-                    stamp_ns=stamp,
-                    seq=seq,
-                    clips=cell.clip_names,
-                    touching_opening=t.touching_opening,
-                    touching_base=t.touching_base,
-                    in_pocket=t.in_pocket,
-                    at_rear_wall=t.at_rear_wall,
-                    force_n=t.force_n,
+            now = cell.clip_contacts()
+            window = now if self._contacts is None else self._contacts.then(now)
+            if seq % self._truth_every:
+                self._contacts = window
+            else:
+                self._contacts = None
+                t = window.with_pocket(cell.in_pocket())
+                self._pub_truth.put(
+                    ClipTruth.from_arrays(
+                        stamp_ns=stamp,
+                        seq=seq,
+                        clips=cell.clip_names,
+                        touching_opening=t.touching_opening,
+                        touching_base=t.touching_base,
+                        in_pocket=t.in_pocket,
+                        at_rear_wall=t.at_rear_wall,
+                        force_n=t.force_n,
+                    )
                 )
-            )
         if self._pub_shape is not None and seq % self._shape_every == 0:
             self._pub_shape.put(
                 CableShape.from_arrays(
@@ -483,7 +501,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="pace at 1 kHz (default) or run as fast as the CPU allows",
     )
     p.add_argument("--duration-s", type=float, default=None, help="stop after this much simulated time")
-    p.add_argument("--no-truth", action="store_true", help="do not publish the clips' ground truth")
+    p.add_argument(
+        "--truth-hz",
+        type=float,
+        default=TRUTH_HZ,
+        help="rate of the clips' ground truth in sim time, each a window of the ticks since the "
+        f"last, 0 for none (default {TRUTH_HZ:g} Hz)",
+    )
+    p.add_argument(
+        "--no-truth", action="store_true", help="do not publish the clips' ground truth (--truth-hz 0)"
+    )
     p.add_argument(
         "--shape-hz",
         type=float,
@@ -511,11 +538,20 @@ def main(argv: list[str] | None = None) -> int:
             scene = scene.at_fixture(args.start_fixture)
         keys = Keys(args.cell)
         config = BusConfig.from_args(args)
-        shape_every_ticks(args.shape_hz, scene.control_period_s)  # refuse a bad rate before starting
+        truth_hz = 0.0 if args.no_truth else args.truth_hz
+        for name, hz in (("truth_hz", truth_hz), ("shape_hz", args.shape_hz)):
+            every_ticks(name, hz, scene.control_period_s)  # refuse a bad rate before starting
     except ClipFixError as exc:
         return refuse("clipfix-sim", exc)
     logger.info("scene %s: %s", scene.name, scene)
-    logger.info("bus %s, cell %s, clock %s, shape %g Hz", config, args.cell, args.clock, args.shape_hz)
+    logger.info(
+        "bus %s, cell %s, clock %s, truth %g Hz, shape %g Hz",
+        config,
+        args.cell,
+        args.clock,
+        truth_hz,
+        args.shape_hz,
+    )
     cell = Cell(scene, seed=args.seed)
     runner = CellRunner(cell)
     with Shutdown() as shutdown, ZenohBus(config) as bus:
@@ -524,7 +560,7 @@ def main(argv: list[str] | None = None) -> int:
             bus,
             keys,
             realtime=args.clock == "realtime",
-            publish_truth=not args.no_truth,
+            truth_hz=truth_hz,
             rt_priority=args.rt_priority,
             shape_hz=args.shape_hz,
         )

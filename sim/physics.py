@@ -87,16 +87,35 @@ class ClipTruth(NamedTuple):
     force_n: np.ndarray  # magnitude of the total cable-clip contact force [N]
     resist_y_n: np.ndarray  # that force on the cable along -y of the clip frame [N]
 
-    def then(self, later: ClipTruth) -> ClipTruth:
-        """This window of ticks and a ``later`` one as one: a contact or a force
-        seen in either counts, the largest force is kept, the pocket is ``later``'s."""
-        return ClipTruth(
+
+class ClipContacts(NamedTuple):
+    """The contact part of ``ClipTruth`` at one tick, or over a window of ticks."""
+
+    touching_opening: np.ndarray
+    touching_base: np.ndarray
+    at_rear_wall: np.ndarray
+    force_n: np.ndarray
+    resist_y_n: np.ndarray
+
+    def then(self, later: ClipContacts) -> ClipContacts:
+        """This window and a ``later`` one as one: a contact seen in either
+        counts, each clip keeps its largest force."""
+        return ClipContacts(
             self.touching_opening | later.touching_opening,
             self.touching_base | later.touching_base,
-            later.in_pocket,
             self.at_rear_wall | later.at_rear_wall,
             np.maximum(self.force_n, later.force_n),
             np.maximum(self.resist_y_n, later.resist_y_n),
+        )
+
+    def with_pocket(self, in_pocket: np.ndarray) -> ClipTruth:
+        return ClipTruth(
+            self.touching_opening,
+            self.touching_base,
+            in_pocket,
+            self.at_rear_wall,
+            self.force_n,
+            self.resist_y_n,
         )
 
 
@@ -281,6 +300,11 @@ class Cell:
                     PART_REAR if part == "rear" else PART_BASE if part in ("base", "lip") else PART_OPENING
                 )
         self.clip_body = np.array([m.body(n).id for n in self.clip_names])
+        n = len(self.clip_names)
+        none, zero = np.zeros(n, bool), np.zeros(n)
+        for a in (none, zero):
+            a.setflags(write=False)  # shared by every tick without a cable-clip contact
+        self._no_contacts = ClipContacts(none, none, none, zero, zero)
         frames = [self.frames[n] for n in self.clip_names]
         r = self.scene.cable.cable.radius_m
         self._clip_rot = np.array([f.rot for f in frames])  # (clips, 3, 3)
@@ -548,34 +572,46 @@ class Cell:
 
     def clip_truth(self) -> ClipTruth:
         """Per clip: opening touched, cable in the pocket, rear wall pressed (physics)."""
+        return self.clip_contacts().with_pocket(self.in_pocket())
+
+    def clip_contacts(self) -> ClipContacts:
+        """Per clip, this step's cable contacts and their force (see ``ClipTruth``)."""
         m, d = self.model, self.data
+        ncon = d.ncon
+        if not ncon:
+            return self._no_contacts
+        geoms = d.contact.geom[:ncon]
+        flex = d.contact.flex[:ncon]
+        # Cable-clip contacts: one side a clip geom, the other the cable flex.
+        clip0 = np.where(geoms[:, 0] >= 0, self.geom_clip[geoms[:, 0]], -1)
+        clip1 = np.where(geoms[:, 1] >= 0, self.geom_clip[geoms[:, 1]], -1)
+        hits = np.nonzero(((clip0 >= 0) & (flex[:, 1] >= 0)) | ((clip1 >= 0) & (flex[:, 0] >= 0)))[0]
+        if not hits.size:
+            return self._no_contacts
         n = len(self.clip_names)
         touch = np.zeros(n, bool)
         base = np.zeros(n, bool)
         rear = np.zeros(n, bool)
         force = np.zeros((n, 3))
-        ncon = d.ncon
-        if ncon:
-            geoms = d.contact.geom[:ncon]
-            flex = d.contact.flex[:ncon]
-            # Cable-clip contacts: one side a clip geom, the other the cable flex.
-            clip0 = np.where(geoms[:, 0] >= 0, self.geom_clip[geoms[:, 0]], -1)
-            clip1 = np.where(geoms[:, 1] >= 0, self.geom_clip[geoms[:, 1]], -1)
-            hits = np.nonzero(((clip0 >= 0) & (flex[:, 1] >= 0)) | ((clip1 >= 0) & (flex[:, 0] >= 0)))[0]
-            f6 = np.zeros(6)
-            for k in hits:
-                side = 0 if clip0[k] >= 0 else 1
-                g = geoms[k, side]
-                ci = self.geom_clip[g]
-                mujoco.mj_contactForce(m, d, int(k), f6)
-                fw = d.contact.frame[k].reshape(3, 3).T @ f6[:3]
-                # The contact force acts on the second object along +normal.
-                force[ci] += fw if side == 0 else -fw
-                part = self.geom_part[g]
-                rear[ci] |= part == PART_REAR
-                touch[ci] |= part == PART_OPENING
-                base[ci] |= part == PART_BASE
-        pts = d.xpos[self.vert_bodies]
+        f6 = np.zeros(6)
+        for k in hits:
+            side = 0 if clip0[k] >= 0 else 1
+            g = geoms[k, side]
+            ci = self.geom_clip[g]
+            mujoco.mj_contactForce(m, d, int(k), f6)
+            fw = d.contact.frame[k].reshape(3, 3).T @ f6[:3]
+            # The contact force acts on the second object along +normal.
+            force[ci] += fw if side == 0 else -fw
+            part = self.geom_part[g]
+            rear[ci] |= part == PART_REAR
+            touch[ci] |= part == PART_OPENING
+            base[ci] |= part == PART_BASE
+        resist = -np.einsum("ck,ck->c", force, self._clip_rot[:, :, 1])
+        return ClipContacts(touch, base, rear, np.linalg.norm(force, axis=1), resist)
+
+    def in_pocket(self) -> np.ndarray:
+        """Per clip, whether the cable's centre line is inside its pocket now (bool)."""
+        pts = self.data.xpos[self.vert_bodies]
         allp = np.vstack([pts, 0.5 * (pts[1:] + pts[:-1])])
         # Every point in every clip's object frame with one product: (points, clips * 3).
         local = allp @ self._clip_rot_cols - self._clip_origin_flat
@@ -583,9 +619,7 @@ class Cell:
         ly = local[:, 1::3]
         az = np.abs(local[:, 2::3])
         box = self._pocket_box
-        inside = ((ax < box[0]) & (ly > box[1]) & (ly < box[2]) & (az < box[3])).any(axis=0)
-        resist = -np.einsum("ck,ck->c", force, self._clip_rot[:, :, 1])
-        return ClipTruth(touch, base, inside, rear, np.linalg.norm(force, axis=1), resist)
+        return ((ax < box[0]) & (ly > box[1]) & (ly < box[2]) & (az < box[3])).any(axis=0)
 
 
 def _rot_err(r: np.ndarray, r_d: np.ndarray) -> np.ndarray:

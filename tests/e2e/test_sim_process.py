@@ -22,6 +22,7 @@ from tests.e2e.conftest import wait_for
 pytestmark = pytest.mark.e2e
 
 TICK_NS = 1_000_000
+TRUTH_EVERY_TICKS = 10  # the sim's default truth rate, 100 Hz, in 1 ms ticks
 STATE_WINDOW_S = 1.0
 MIN_DELIVERED_FRACTION = 0.9  # of consecutive state samples, on a loaded 2-core VM
 MESSAGE_TIMEOUT_S = 10.0
@@ -109,6 +110,8 @@ def test_the_sim_publishes_both_arms_libfranka_state_every_millisecond(sim_facto
     assert pose[2, 2] < -0.99  # TCP z points down at the board
     assert s.grasping and s.control_command_success_rate == 1.0 and s.mp_id == 0
     assert truth and truth[-1].clips == ("P1", "P2", "P3", "P4")
+    # The truth comes as windows of ticks at the default 100 Hz of sim time.
+    assert np.median(np.diff([t.seq for t in truth])) == TRUTH_EVERY_TICKS
 
 
 def test_a_push_commanded_over_zenoh_snaps_the_cable_into_the_clip(sim_factory, bus_to) -> None:
