@@ -21,9 +21,12 @@ EXIT_BAD_INPUT = 2  # a wrong option value or a missing file: nothing was starte
 LOG_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
 
 
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+
+
 def add_log_level(parser: argparse.ArgumentParser) -> None:
-    """``--log-level`` (default INFO)."""
-    parser.add_argument("--log-level", default="INFO")
+    """``--log-level`` (default INFO; any case; another value is refused by argparse, exit 2)."""
+    parser.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, default="INFO")
 
 
 def start_logging(level: str) -> None:

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from common.bus import BusConfig, Shutdown, ZenohBus
+from common.cli import LOG_LEVELS
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import SupervisorStatus
@@ -54,7 +55,6 @@ POLL_S = 0.05  # how often the main loop checks the children and the signals [s]
 START_TIMEOUT_S = 180.0  # longest wait for every process's liveliness token [s]
 DEFAULT_TIMEOUT_S = 900.0
 LAST_LINES = 20  # log lines of a dead child shown in the report
-LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 # Processes that declare a liveliness token before the supervisor starts: (name, role).
 # Each declares keys.alive(role, role).
 BACKGROUND = (("sim", "sim"), ("estimator", "estimator"), ("vision", "vision"))

@@ -173,6 +173,8 @@ def test_the_vision_skips_bad_samples_and_keeps_publishing(sim_factory, bus_to, 
         ("services.sim_server", ["--shape-hz", "-1"], "clipfix-sim: shape_hz=-1.0 is invalid"),
         ("services.sim_server", ["--shape-hz", "2000"], "clipfix-sim: shape_hz=2000.0 is invalid"),
         ("services.sim_server", ["--truth-hz", "nan"], "clipfix-sim: truth_hz=nan is invalid"),
+        ("services.estimator", ["--log-level", "loud"], "--log-level: invalid choice: 'LOUD'"),
+        ("services.supervisor", ["status", "--log-level", "loud"], "--log-level: invalid choice: 'LOUD'"),
     ],
 )
 def test_a_bad_argument_stops_the_process_with_exit_code_2_and_a_reason(
