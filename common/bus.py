@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import argparse
 import collections
+import ctypes
 import json
 import logging
+import os
 import re
 import signal
 import threading
@@ -994,6 +996,12 @@ class InMemoryBus(_BusBase):
 # --------------------------------------------------------------------------- shutdown
 
 
+# Set by ``services.processes.spawn`` to the spawner's pid: the child asks the
+# kernel for SIGTERM when that parent dies, however it dies (SIGKILL included).
+PARENT_PID_ENV = "CLIPFIX_PARENT_PID"
+PR_SET_PDEATHSIG = 1
+
+
 class Shutdown:
     """Turns SIGINT/SIGTERM into a flag a process loop polls.
 
@@ -1001,6 +1009,11 @@ class Shutdown:
     signal of the same kind falls through to the previous handler (a second
     Ctrl-C raises KeyboardInterrupt). Handlers are installed only from the main
     thread (Python allows no other); elsewhere only :meth:`request` sets the flag.
+
+    A process started by ``services.processes.spawn`` also stops when its
+    spawner dies without stopping it (a launcher killed with SIGKILL): Linux
+    sends it SIGTERM then (``PR_SET_PDEATHSIG``); if the spawner is gone
+    already, shutdown is requested at once.
     """
 
     def __init__(self, signals: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM)):
@@ -1009,6 +1022,22 @@ class Shutdown:
         if threading.current_thread() is threading.main_thread():
             for signum in signals:
                 self._previous[signum] = signal.signal(signum, self._on_signal)
+            if signal.SIGTERM in signals:
+                self._follow_parent()
+
+    def _follow_parent(self) -> None:
+        parent = os.environ.pop(PARENT_PID_ENV, "")  # popped: not for this process's own children
+        if not parent.isdigit():
+            return
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
+                return
+        except (OSError, AttributeError):  # not Linux: the spawner's own cleanup still applies
+            return
+        if os.getppid() != int(parent):  # it died before the request took hold
+            logger.info("the process that started this one (pid %s) is gone: shutting down", parent)
+            self._event.set()
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         if self._event.is_set():

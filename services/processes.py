@@ -14,6 +14,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TextIO
 
+from common.bus import PARENT_PID_ENV
+
 STOP_TIMEOUT_S = 5.0
 
 
@@ -78,6 +80,9 @@ def spawn(
 ) -> Child:
     """Start ``argv`` in its own session; forward its output as ``[name] line``.
 
+    Call it from the main thread: a ClipFix child stops when the thread that
+    started it ends (``common.bus.Shutdown`` asks Linux for SIGTERM then).
+
     Args:
         name: the prefix of every forwarded line.
         argv: the command.
@@ -87,7 +92,8 @@ def spawn(
             instead of writing it to ``echo``: a console that shares the stream
             with a progress line serializes its writes here.
     """
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    # The child stops by itself if this process dies without stopping it (common.bus.Shutdown).
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **{PARENT_PID_ENV: str(os.getpid())})
     popen = subprocess.Popen(
         list(argv),
         stdin=subprocess.DEVNULL,

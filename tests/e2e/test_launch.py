@@ -142,6 +142,14 @@ def test_a_signal_to_the_launcher_stops_every_child(launch, sig: signal.Signals)
     assert_nothing_left(pids | started_pids(launcher))
 
 
+def test_children_stop_by_themselves_when_the_launcher_is_killed_with_sigkill(launch) -> None:
+    launcher, endpoint = launch()
+    pids = wait_until_up(launcher, endpoint)
+    os.kill(launcher.pid, signal.SIGKILL)  # no cleanup of its own: the kernel tells the children
+
+    assert_nothing_left(pids | started_pids(launcher))
+
+
 def test_an_unknown_scene_file_exits_2_and_starts_nothing(launch) -> None:
     launcher, _ = launch("--scene", "/nonexistent.toml")
 
