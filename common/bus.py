@@ -46,6 +46,7 @@ _ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):([
 _MODES = ("peer", "client")
 # zenoh channels have no receive-with-timeout, so Inbox.recv polls try_recv
 _POLL_S = 0.0005
+_UNTIL_POLL_S = 0.05  # how often wait_alive asks its until() [s]
 # the in-memory FIFO inbox blocks a publisher like zenoh's FifoChannel, but a test
 # whose only consumer is the publishing thread would hang: fail loudly instead
 _FIFO_BLOCK_S = 2.0
@@ -289,8 +290,11 @@ class Bus(Protocol):
         """Keys of the tokens matching ``key_expr`` alive now (waits up to ``timeout_s``)."""
         ...
 
-    def wait_alive(self, key_exprs: str | Iterable[str], timeout_s: float) -> bool:
-        """Wait until every key expression has a live token; False on timeout."""
+    def wait_alive(
+        self, key_exprs: str | Iterable[str], timeout_s: float, *, until: Callable[[], bool] | None = None
+    ) -> bool:
+        """Wait until every key expression has a live token; False on timeout,
+        or as soon as ``until()`` is true (e.g. a shutdown was requested)."""
         ...
 
     def serve(self, key: str, handler: Callable[[bytes | None], Message]) -> Declared:
@@ -546,7 +550,9 @@ class _BusBase:
         self._check_open()
         return self._raw_alive_now(key_expr, timeout_s)
 
-    def wait_alive(self, key_exprs: str | Iterable[str], timeout_s: float) -> bool:
+    def wait_alive(
+        self, key_exprs: str | Iterable[str], timeout_s: float, *, until: Callable[[], bool] | None = None
+    ) -> bool:
         exprs = [key_exprs] if isinstance(key_exprs, str) else list(key_exprs)
         alive: list[set[str]] = [set() for _ in exprs]
         changed = threading.Condition()
@@ -563,9 +569,15 @@ class _BusBase:
             return track
 
         watchers = [self.watch_alive(e, tracker(i), history=True) for i, e in enumerate(exprs)]
+        deadline = time.monotonic() + timeout_s
         try:
             with changed:
-                return changed.wait_for(lambda: all(alive), timeout=timeout_s)
+                while not all(alive):
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0 or (until is not None and until()):
+                        return False
+                    changed.wait(remaining if until is None else min(remaining, _UNTIL_POLL_S))
+                return True
         finally:
             for watcher in watchers:
                 watcher.undeclare()

@@ -844,8 +844,11 @@ def main(argv: list[str] | None = None) -> int:
     if len(route) > 1:
         needed.append(keys.alive("vision", "vision"))
     with Shutdown() as shutdown, ZenohBus(config) as bus:
-        if not bus.wait_alive(needed, START_TIMEOUT_S):
-            print(f"clipfix-supervisor: not all of {needed} are alive on this cell", file=sys.stderr)
+        if not bus.wait_alive(needed, START_TIMEOUT_S, until=lambda: shutdown.requested):
+            if shutdown.requested:
+                print("clipfix-supervisor: stopped while waiting for the cell", file=sys.stderr)
+            else:
+                print(f"clipfix-supervisor: not all of {needed} are alive on this cell", file=sys.stderr)
             return 1
         sup = Supervisor(
             bus, keys, scene, estimation=estimation, seed=args.seed, max_iterations=args.max_iterations

@@ -330,6 +330,15 @@ def test_wait_alive_returns_once_every_expression_has_a_token(network) -> None:
     assert receiver.wait_alive(KEYS.alive("sim", "sim0"), timeout_s=0.0) is True
 
 
+def test_wait_alive_gives_up_as_soon_as_until_is_true(network) -> None:
+    _, receiver, _ = network
+    stop = threading.Event()
+    threading.Timer(SHORT_S, stop.set).start()
+    t0 = time.monotonic()
+    assert receiver.wait_alive(KEYS.alive("sim", "sim0"), timeout_s=60.0, until=stop.is_set) is False
+    assert time.monotonic() - t0 < WAIT_S  # not the 60 s timeout
+
+
 # --------------------------------------------------------------------------- in-memory queries
 
 
