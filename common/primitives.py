@@ -98,7 +98,9 @@ def set_points(
     Args:
         mp: "approach" (stiff hold in front of the clip), "stretch", "contact",
             "pause", "insertion", "fixed" (forces removed: y free, x and z held
-            where the hands are) or "retreat" (back out in front of the clip).
+            where the hands are), "retreat" (back out in front of the clip) or
+            "lift" (straight up from where the hands are at ``speed_m_s``,
+            down if it is negative; needs ``from_m``).
         frame: the fixture's object frame.
         p: the iteration's parameters.
         commander: the sending process's id.
@@ -108,8 +110,10 @@ def set_points(
         from_m: per arm, the hand's current object-frame position; with it,
             "retreat" moves the set-point from there towards the approach pose
             at ``speed_m_s`` (the sim integrates it) instead of jumping.
-        speed_m_s: the retreat's set-point speed [m/s].
+        speed_m_s: the retreat's and the lift's set-point speed [m/s].
     """
+    if mp == "lift" and from_m is None:
+        raise ValueError("the 'lift' primitive needs from_m (the hands' current position)")
     out = []
     for arm in ARMS:
         sx = _side(arm)
@@ -117,12 +121,15 @@ def set_points(
         y = -p.approach_m
         stretch = sx * p.f_stretch_n
         kw: dict[str, object] = {}
-        if mp == "retreat" and from_m is not None:
-            # Back along -y first at the current height; the supervisor then
-            # sends "approach" to change height in front of the clip.
+        if mp in ("retreat", "lift") and from_m is not None:
+            # Retreat: back along -y first at the current height; the supervisor
+            # then sends "approach" to change height in front of the clip.
             sx_, sy_, sz_ = from_m[arm]
             dy = y - sy_
-            v = (0.0, math.copysign(speed_m_s, dy) if abs(dy) > 1e-4 else 0.0, 0.0)
+            if mp == "lift":
+                v = (0.0, 0.0, speed_m_s)
+            else:
+                v = (0.0, math.copysign(speed_m_s, dy) if abs(dy) > 1e-4 else 0.0, 0.0)
             x, y = sx_, sy_
             kw = dict(stiffness_n_m=(K_HOLD_N_M, K_HOLD_N_M, K_Z_N_M), velocity_m_s=v)
             out.append(

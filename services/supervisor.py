@@ -57,7 +57,7 @@ from common.messages import (
     SimStatus,
     SupervisorStatus,
 )
-from common.primitives import ARMS, FixtureFrame, SkillParams, object_coords, set_points
+from common.primitives import ARMS, RETREAT_SPEED_M_S, FixtureFrame, SkillParams, object_coords, set_points
 from common.setpoints import armed, mp_command
 from services.core.supervisor import (
     DEFAULT_LIMITS,
@@ -100,6 +100,10 @@ SETTLED_FOR_S = 0.1  # baseline: the contact MP ends once the hands were still t
 INSERTION_EXTRA_S = 0.5
 FIXED_S = 0.3
 RETREAT_TIMEOUT_S = 10.0
+# Hands behind the clip rise this much before backing out [m]: the clips stand
+# 8-9 mm above their throat, which may sit 10 mm above its design height.
+LIFT_M = 0.025
+LIFT_TIMEOUT_S = 3.0  # 25 mm at the retreat's 50 mm/s takes 0.5 s
 ARRIVED_M = 0.004
 HALF_SPAN_MIN_M, HALF_SPAN_MAX_M = 0.04, 0.09  # what the stretched segment may measure
 POLL_S = 0.002  # the loop's wait between checks of its conditions [s of wall time]
@@ -590,9 +594,33 @@ class Supervisor:
         return Attempt(p.height_m, p.F_push_n, ())  # no estimator: no zeta
 
     def _retreat(self, p: SkillParams, n: int) -> None:
+        """Back out in front of the clip; over it first if the hands are behind it.
+
+        Hands past the rear wall mean the cable went over the clip: backing out
+        at that height would drag the held segment into the clip's back and
+        hook it there (seen at C1 with the board 10 mm low: 45 N on the clip,
+        and every later attempt a miss). So the hands rise by ``LIFT_M``,
+        back out, and come down to where they were.
+        """
+        spec = self.scene.fixture(self.frame.name).spec
+        behind = passed_clip(self._mean_y(), spec.rear_wall_y_m, self.scene.cable.cable.radius_m)
+        z0 = self._mean_z()
+        if behind:
+            logger.info(
+                "attempt %d: the hands are past the clip: up %.0f mm to back out over it", n, LIFT_M * 1e3
+            )
+            self._send("lift", p, n, from_m=self.link.hands(self.frame))
+            self._until(lambda: self._mean_z() - z0 >= LIFT_M, LIFT_TIMEOUT_S)
         self._send("retreat", p, n, from_m=self.link.hands(self.frame))
         goal = -p.approach_m
         self._until(lambda: abs(self._mean_y() - goal) < ARRIVED_M, RETREAT_TIMEOUT_S)
+        if behind:
+            self._send("lift", p, n, from_m=self.link.hands(self.frame), speed_m_s=-RETREAT_SPEED_M_S)
+            self._until(lambda: self._mean_z() - z0 <= ARRIVED_M, LIFT_TIMEOUT_S)
+
+    def _mean_z(self) -> float:
+        h = self.link.hands(self.frame)
+        return float(np.mean([v[2] for v in h.values()]))
 
     def fix(self, name: str, first_attempt: int) -> FixtureResult:
         """Clip fixing with self-adjustment at fixture ``name`` (the hands are in front of it)."""

@@ -1,0 +1,37 @@
+"""The MPs that move the hands from where they are: retreat and lift (common/primitives.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from common.messages import MPCommand
+from common.primitives import RETREAT_SPEED_M_S, FixtureFrame, SkillParams, set_points
+
+FRAME = FixtureFrame("P1", (0.5, 0.1, 0.08), (1.0, 0.0, 0.0, 0.0))
+# Object-frame hand positions behind the clip (past its rear wall at y ~ 16 mm).
+HANDS = {"left": (-0.06, 0.03, -0.004), "right": (0.06, 0.031, -0.003)}
+
+
+def by_arm(mp: str, **kw: object) -> dict[str, MPCommand]:
+    return {c.arm: c for c in set_points(mp, FRAME, SkillParams(), commander="t", mp_id=1, **kw)}  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("speed", [RETREAT_SPEED_M_S, -RETREAT_SPEED_M_S])
+def test_lift_moves_each_hand_straight_up_or_down_from_where_it_is(speed: float) -> None:
+    cmds = by_arm("lift", from_m=HANDS, speed_m_s=speed)
+    for arm, c in cmds.items():
+        np.testing.assert_array_equal(c.target_pos_m, HANDS[arm])
+        np.testing.assert_array_equal(c.velocity_m_s, [0.0, 0.0, speed])
+        assert np.all(c.stiffness_n_m > 0) and not np.any(c.force_n)
+
+
+def test_retreat_backs_out_along_the_insertion_axis_at_the_current_height() -> None:
+    for arm, c in by_arm("retreat", from_m=HANDS).items():
+        np.testing.assert_array_equal(c.target_pos_m, HANDS[arm])
+        np.testing.assert_array_equal(c.velocity_m_s, [0.0, -RETREAT_SPEED_M_S, 0.0])
+
+
+def test_lift_needs_the_hands_position() -> None:
+    with pytest.raises(ValueError, match="from_m"):
+        set_points("lift", FRAME, SkillParams(), commander="t", mp_id=1)
