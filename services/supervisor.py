@@ -562,7 +562,7 @@ class Supervisor:
             height_m, F_push_n, zeta, insertion_travel_m=travel, vertical_ratio=ratio, passed_clip=passed
         )
         if a.outcome != Outcome.SUCCESS:
-            self._retreat(p, n)
+            self._retreat(p, n, over=a.passed_clip)
         return a
 
     def baseline_attempt(self, n: int) -> Attempt:
@@ -593,17 +593,19 @@ class Supervisor:
         self._wait(FIXED_S)
         return Attempt(p.height_m, p.F_push_n, ())  # no estimator: no zeta
 
-    def _retreat(self, p: SkillParams, n: int) -> None:
-        """Back out in front of the clip; over it first if the hands are behind it.
+    def _retreat(self, p: SkillParams, n: int, *, over: bool = False) -> None:
+        """Back out in front of the clip; with ``over``, over the clip first.
 
-        Hands past the rear wall mean the cable went over the clip: backing out
-        at that height would drag the held segment into the clip's back and
-        hook it there (seen at C1 with the board 10 mm low: 45 N on the clip,
-        and every later attempt a miss). So the hands rise by ``LIFT_M``,
-        back out, and come down to where they were.
+        ``over``: the insertion pushed the cable over the clip (a detachment
+        with the hands past its rear wall). Backing out at that height drags
+        the held segment into the clip's back and hooks it there (seen at C1
+        with the board 10 mm low: 45 N on the clip, and every later attempt a
+        miss). So the hands rise by ``LIFT_M``, back out, and come down to
+        where they were. (After a plain miss at the contact push the cable has
+        not been driven over the clip this hard; the retreat stays level.)
         """
         spec = self.scene.fixture(self.frame.name).spec
-        behind = passed_clip(self._mean_y(), spec.rear_wall_y_m, self.scene.cable.cable.radius_m)
+        behind = over and passed_clip(self._mean_y(), spec.rear_wall_y_m, self.scene.cable.cable.radius_m)
         z0 = self._mean_z()
         if behind:
             logger.info(
