@@ -99,13 +99,10 @@ class Prepared:
     """
 
     cmd: MPCommand
-    frame_rot: np.ndarray  # (3, 3) object frame, world
-    target_rot: np.ndarray  # (3, 3) target orientation, world
+    setpoint: ImpedanceSetpoint  # target, orientation, object frame and gains (unflipped grasp)
     flipped_rot: np.ndarray  # (3, 3) the same grasp turned half a turn about z
-    target_m: np.ndarray  # (3,) target position, world
     velocity_world: np.ndarray | None  # (3,) [m/s], None: a fixed target
     force_obj: np.ndarray  # (3,) constant feed-forward, object frame [N]
-    gains: ImpedanceSetpoint  # the impedance gains (its pose is the unflipped target)
 
 
 def prepare(cmd: MPCommand, base_pos_m: np.ndarray) -> tuple[Prepared | None, list[Rejection]]:
@@ -115,10 +112,9 @@ def prepare(cmd: MPCommand, base_pos_m: np.ndarray) -> tuple[Prepared | None, li
         return None, problems
     frame_rot = quat_to_mat(cmd.frame_quat_wxyz)
     target_rot = frame_rot @ quat_to_mat(cmd.target_quat_wxyz)
-    target = cmd.frame_pos_m + frame_rot @ cmd.target_pos_m
     v = frame_rot @ np.asarray(cmd.velocity_m_s, dtype=float)
-    gains = ImpedanceSetpoint.make(
-        target,
+    sp = ImpedanceSetpoint.make(
+        cmd.frame_pos_m + frame_rot @ cmd.target_pos_m,
         target_rot,
         frame_rot,
         cmd.stiffness_n_m,
@@ -127,15 +123,12 @@ def prepare(cmd: MPCommand, base_pos_m: np.ndarray) -> tuple[Prepared | None, li
     )
     ready = Prepared(
         cmd=cmd,
-        frame_rot=frame_rot,
-        target_rot=target_rot,
-        flipped_rot=target_rot @ _FLIP_Z,
-        target_m=target,
+        setpoint=sp,
+        flipped_rot=sp.rot @ _FLIP_Z,
         velocity_world=v if np.any(v) else None,
         force_obj=np.array(cmd.force_n, dtype=float),
-        gains=gains,
     )
-    for a in (frame_rot, target_rot, ready.flipped_rot, target, v, ready.force_obj):
+    for a in (sp.pos_m, sp.rot, sp.frame6, sp.stiffness6, sp.damping6, ready.flipped_rot, v, ready.force_obj):
         a.setflags(write=False)
     return ready, []
 
@@ -193,27 +186,26 @@ class ArmController:
 
     def switch(self, ready: Prepared, now_s: float, rot_now: np.ndarray) -> None:
         """Apply a prepared set-point from now on: a few microseconds, no checks left."""
-        cmd = ready.cmd
+        cmd, sp = ready.cmd, ready.setpoint
         # Of the two equivalent grasps, aim for the one nearer the hand now.
-        target_rot = ready.target_rot
+        target_rot = sp.rot
         if np.trace(ready.flipped_rot.T @ rot_now) > np.trace(target_rot.T @ rot_now):
             target_rot = ready.flipped_rot
-        gains = ready.gains
         self.cmd = cmd
         self._force_obj = ready.force_obj
         self._velocity_world = ready.velocity_world
         self.mp_id = cmd.mp_id
         self.commander = cmd.commander
         self._t0 = now_s
-        self._frame_rot = ready.frame_rot
-        self._target = ready.target_m.copy()
-        # The gains are shared, never written; pos_m and force_world_n are per switch.
+        self._frame_rot = sp.frame_rot
+        self._target = sp.pos_m  # read-only: the velocity moves it by rebinding
+        # The prepared arrays are shared, never written; pos_m and the force are per switch.
         self._sp = ImpedanceSetpoint(
-            pos_m=self._target.copy(),
+            pos_m=sp.pos_m.copy(),
             rot=target_rot,
-            frame6=gains.frame6,
-            stiffness6=gains.stiffness6,
-            damping6=gains.damping6,
+            frame6=sp.frame6,
+            stiffness6=sp.stiffness6,
+            damping6=sp.damping6,
             force_world_n=np.zeros(3),
         )
 

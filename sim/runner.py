@@ -66,19 +66,14 @@ class CellRunner:
 
     def prepare(self, cmd: MPCommand) -> tuple[Prepared | None, list[Rejection]]:
         """``cmd`` checked and resolved for :meth:`switch`, or None and why it was refused."""
-        if unknown := self._unknown_arm(cmd):
-            return None, unknown
+        if cmd.arm not in self.controllers:
+            return None, [Rejection("arm", f"{cmd.arm!r} is not one of {sorted(self.controllers)}")]
         return prepare(cmd, self.controllers[cmd.arm].base_pos_m)
 
     def switch(self, ready: Prepared) -> None:
         """Apply a prepared set-point to its arm from this tick on."""
         _, rot = self.cell.ee_pose(ready.cmd.arm)
         self.controllers[ready.cmd.arm].switch(ready, self.cell.time_s, rot)
-
-    def _unknown_arm(self, cmd: MPCommand) -> list[Rejection]:
-        if cmd.arm in self.controllers:
-            return []
-        return [Rejection("arm", f"{cmd.arm!r} is not one of {sorted(self.controllers)}")]
 
     def hold(self, arm: str) -> None:
         """Stop pushing and hold the current pose."""

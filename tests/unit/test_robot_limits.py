@@ -238,14 +238,14 @@ def test_a_prepared_set_point_switched_later_is_the_one_accept_applies_then() ->
 def test_a_prepared_set_point_is_read_only_and_can_be_switched_to_again() -> None:
     ready, _ = prepare(command(velocity_m_s=(0.0, 0.01, 0.0)), BASE_POS_M)
     assert ready is not None
-    target = ready.target_m.copy()
+    target = ready.setpoint.pos_m.copy()
     with pytest.raises(ValueError, match="read-only"):
-        ready.target_m[0] = 1.0
+        ready.setpoint.pos_m[0] = 1.0
     ctl = controller()
     kin = kinematics(np.random.default_rng(SEED))
     ctl.switch(ready, 1.0, np.eye(3))
     first = [ctl.torques(1.0 + k * 0.001, 0.001, kin) for k in range(3)]
-    np.testing.assert_array_equal(ready.target_m, target)  # the moving target is the arm's own
+    np.testing.assert_array_equal(ready.setpoint.pos_m, target)  # the moving target is the arm's own
     ctl.switch(ready, 1.0, np.eye(3))
     again = [ctl.torques(1.0 + k * 0.001, 0.001, kin) for k in range(3)]
     np.testing.assert_array_equal(np.array(first), np.array(again))
