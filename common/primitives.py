@@ -122,13 +122,13 @@ def set_points(
         stretch = sx * p.f_stretch_n
         kw: dict[str, object] = {}
         if mp in ("retreat", "lift") and from_m is not None:
-            # Retreat: back along -y first at the current height; the supervisor
-            # then sends "approach" to change height in front of the clip.
             sx_, sy_, sz_ = from_m[arm]
-            dy = y - sy_
-            if mp == "lift":
+            if mp == "lift":  # straight up (or down) from where the hand is
                 v = (0.0, 0.0, speed_m_s)
             else:
+                # Back along -y first at the current height; the supervisor
+                # then sends "approach" to change height in front of the clip.
+                dy = y - sy_
                 v = (0.0, math.copysign(speed_m_s, dy) if abs(dy) > 1e-4 else 0.0, 0.0)
             x, y = sx_, sy_
             kw = dict(stiffness_n_m=(K_HOLD_N_M, K_HOLD_N_M, K_Z_N_M), velocity_m_s=v)

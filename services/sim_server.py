@@ -151,7 +151,7 @@ class SimServer:
         keys: the cell's key expressions.
         realtime: pace ticks at the control period (else run free).
         truth_hz: rate of the clips' ground truth in sim time [Hz], each a
-            window of the ticks since the last (``ClipTruth.then``); 0: not published.
+            window of the ticks since the last (``ClipContacts.then``); 0: not published.
         rt_priority: SCHED_FIFO priority of the loop, 0 for none.
         shape_hz: rate of the true cable shape in sim time [Hz]; 0: not published.
 
