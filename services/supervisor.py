@@ -464,9 +464,15 @@ class Supervisor:
     def _wait(self, sim_s: float) -> None:
         self._until(lambda: False, sim_s)
 
+    def _mean_hands(self) -> np.ndarray:
+        """The hands' mean position (3,) in the active fixture's object frame [m]."""
+        return np.mean(list(self.link.hands(self.frame).values()), axis=0)
+
     def _mean_y(self) -> float:
-        h = self.link.hands(self.frame)
-        return float(np.mean([v[1] for v in h.values()]))
+        return float(self._mean_hands()[1])
+
+    def _mean_z(self) -> float:
+        return float(self._mean_hands()[2])
 
     # -------------------------------------------------------- clip fixing
     def _params(self, height_m: float, F_push_n: float) -> SkillParams:
@@ -619,10 +625,6 @@ class Supervisor:
         if behind:
             self._send("lift", p, n, from_m=self.link.hands(self.frame), speed_m_s=-RETREAT_SPEED_M_S)
             self._until(lambda: self._mean_z() - z0 <= ARRIVED_M, LIFT_TIMEOUT_S)
-
-    def _mean_z(self) -> float:
-        h = self.link.hands(self.frame)
-        return float(np.mean([v[2] for v in h.values()]))
 
     def fix(self, name: str, first_attempt: int) -> FixtureResult:
         """Clip fixing with self-adjustment at fixture ``name`` (the hands are in front of it)."""
