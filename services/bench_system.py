@@ -132,6 +132,7 @@ class Unmatched:
 
 
 FirstStates = dict[int, dict[str, tuple[int, int]]]  # mp_id -> arm -> (wall_ns, stamp_ns)
+Applied = dict[int, dict[str, int]]  # mp_id -> arm -> SimStatus.wall_ns of the sim's "reflex" report
 
 
 @dataclass
@@ -147,10 +148,8 @@ class Collector:
     lock: threading.Lock = field(default_factory=threading.Lock)
     events: list[EventRecord] = field(default_factory=list)
     mp_names: dict[int, str] = field(default_factory=dict)  # from the supervisor's MPContext
-    # mp_id -> arm -> (wall_ns, stamp_ns) of that arm's first ArmState with this mp_id
-    first_state: dict[int, dict[str, tuple[int, int]]] = field(default_factory=dict)
-    # mp_id -> arm -> SimStatus.wall_ns of the sim's "reflex" report: when it applied the switch
-    applied: dict[int, dict[str, int]] = field(default_factory=dict)
+    first_state: FirstStates = field(default_factory=dict)  # each arm's first ArmState per mp_id
+    applied: Applied = field(default_factory=dict)  # when the sim applied a reflex, per arm
     _last_mp: dict[str, int] = field(default_factory=dict)
     # stamp_ns -> (latest ArmState.wall_ns of the tick, arms heard); insertion-ordered ring
     _ticks: dict[int, tuple[int, int]] = field(default_factory=dict)
@@ -198,7 +197,7 @@ class Collector:
 
     def snapshot(
         self,
-    ) -> tuple[list[EventRecord], dict[int, str], FirstStates, dict[int, dict[str, int]]]:
+    ) -> tuple[list[EventRecord], dict[int, str], FirstStates, Applied]:
         with self.lock:
             return (
                 list(self.events),
@@ -211,7 +210,7 @@ class Collector:
 # --------------------------------------------------------------------------- matching
 
 
-def switches(first_state: dict[int, dict[str, tuple[int, int]]]) -> list[Switch]:
+def switches(first_state: FirstStates) -> list[Switch]:
     """The MPs that came into force on both arms, in the order they did."""
     out = []
     for mp_id, arms in first_state.items():
@@ -224,10 +223,10 @@ def switches(first_state: dict[int, dict[str, tuple[int, int]]]) -> list[Switch]
 def match(
     events: Sequence[EventRecord],
     mp_names: dict[int, str],
-    first_state: dict[int, dict[str, tuple[int, int]]],
+    first_state: FirstStates,
     window_ns: int = int(MATCH_WINDOW_MS * 1e6),
     period_ns: int = PERIOD_NS,
-    applied: dict[int, dict[str, int]] | None = None,
+    applied: Applied | None = None,
 ) -> tuple[list[Sample], list[Unmatched]]:
     """Pair each cci event with the next MP switch the arms report after it.
 
