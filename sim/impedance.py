@@ -14,6 +14,8 @@ import numpy as np
 # Nullspace posture stiffness [Nm/rad]: keeps the redundant elbow near the
 # rest posture without fighting the task.
 NULLSPACE_STIFFNESS = 10.0
+# Its damping [Nms/rad]: critical for a unit inertia.
+NULLSPACE_DAMPING = 2.0 * NULLSPACE_STIFFNESS**0.5
 # Effective mass used to turn a damping ratio into a damping [kg]: the Panda's
 # end-effector apparent mass in the workspace is of this order.
 REFERENCE_MASS_KG = 2.0
@@ -39,6 +41,10 @@ class ImpedanceSetpoint:
     stiffness6: np.ndarray  # (6,) [N/m, Nm/rad] per object axis
     damping6: np.ndarray  # (6,) [Ns/m, Nms/rad] per object axis
     force_world_n: np.ndarray  # (3,) feed-forward force this tick, world
+    # The gains turned into world coordinates, G diag(k) G^T: one product a tick
+    # instead of the four that rotate into the object frame and back.
+    stiffness_world: np.ndarray  # (6, 6)
+    damping_world: np.ndarray  # (6, 6)
 
     @staticmethod
     def make(
@@ -60,13 +66,17 @@ class ImpedanceSetpoint:
         frame6 = np.zeros((6, 6))
         frame6[:3, :3] = frame_rot
         frame6[3:, 3:] = frame_rot
+        stiffness6 = np.concatenate([k, kr])
+        damping6 = np.concatenate([d, dr])
         return ImpedanceSetpoint(
             pos_m=np.asarray(pos_m, dtype=float).copy(),
             rot=np.asarray(rot, dtype=float).copy(),
             frame6=frame6,
-            stiffness6=np.concatenate([k, kr]),
-            damping6=np.concatenate([d, dr]),
+            stiffness6=stiffness6,
+            damping6=damping6,
             force_world_n=np.zeros(3),
+            stiffness_world=(frame6 * stiffness6) @ frame6.T,
+            damping_world=(frame6 * damping6) @ frame6.T,
         )
 
     @property
@@ -80,8 +90,13 @@ def orientation_error(rot: np.ndarray, rot_d: np.ndarray) -> np.ndarray:
     ``sin(angle) * axis`` from the skew part of ``R_d R^T``: exact direction,
     saturating magnitude, smooth everywhere but at half a turn.
     """
-    m = rot_d @ rot.T
-    return 0.5 * np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    return np.array(_skew_half(rot, rot_d))
+
+
+def _skew_half(rot: np.ndarray, rot_d: np.ndarray) -> list[float]:
+    # Plain floats: indexing numpy scalars out of the product costs more than the product.
+    m = (rot_d @ rot.T).ravel().tolist()
+    return [0.5 * (m[7] - m[5]), 0.5 * (m[2] - m[6]), 0.5 * (m[3] - m[1])]
 
 
 def task_wrench(sp: ImpedanceSetpoint, pos_m: np.ndarray, rot: np.ndarray, twist: np.ndarray) -> np.ndarray:
@@ -95,9 +110,10 @@ def task_wrench(sp: ImpedanceSetpoint, pos_m: np.ndarray, rot: np.ndarray, twist
         rot: (3, 3) current EE orientation, world.
         twist: (6,) current EE twist [v, w], world.
     """
-    err = np.concatenate([sp.pos_m - pos_m, orientation_error(rot, sp.rot)])
-    g = sp.frame6
-    wrench = g @ (sp.stiffness6 * (g.T @ err) - sp.damping6 * (g.T @ twist))
+    t0, t1, t2 = sp.pos_m.tolist()
+    p0, p1, p2 = pos_m.tolist()
+    err = np.array([t0 - p0, t1 - p1, t2 - p2, *_skew_half(rot, sp.rot)])
+    wrench = sp.stiffness_world @ err - sp.damping_world @ twist
     wrench[:3] += sp.force_world_n
     return wrench
 
@@ -123,7 +139,7 @@ def joint_torques(
         bias: (7,) Coriolis + gravity torques the robot compensates [Nm].
     """
     # Dynamically inconsistent nullspace projector I - J^T (J^+)^T with the
-    # right pseudo-inverse J^+ = J^T (J J^T)^-1, as in the Franka example.
-    tau_posture = NULLSPACE_STIFFNESS * (q_rest - q) - 2.0 * np.sqrt(NULLSPACE_STIFFNESS) * dq
-    tau_ns = tau_posture - jac.T @ (jac_pinv_t @ tau_posture)
-    return jac.T @ wrench + tau_ns + bias
+    # right pseudo-inverse J^+ = J^T (J J^T)^-1, as in the Franka example:
+    # J^T w + (I - J^T (J^+)^T) t = J^T (w - (J^+)^T t) + t.
+    tau_posture = NULLSPACE_STIFFNESS * (q_rest - q) - NULLSPACE_DAMPING * dq
+    return jac.T @ (wrench - jac_pinv_t @ tau_posture) + tau_posture + bias

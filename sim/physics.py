@@ -181,15 +181,14 @@ class Cell:
         self.nvert = scene.cable.segments + 1
         self.vert_bodies = np.array([self.model.body(f"cable_{i}").id for i in range(self.nvert)])
         self._index_clips()
-        self._prev_vel = {n: np.zeros(3) for n in self.arms}
-        self._acc = {n: np.zeros(3) for n in self.arms}
-        self._jac = {n: np.zeros((6, self.model.nv)) for n in self.arms}
+        self._init_kinematics()
         sensor = scene.sensor
         self._noise_sigma = np.array([sensor.force_noise_n] * 3 + [sensor.torque_noise_nm] * 3)
         self._noise_block = np.zeros((0, 6))
         self._noise_next = 0
         self._tick = 0
-        self._kin: dict[str, tuple[int, ArmKinematics]] = {}
+        self._kin: dict[str, ArmKinematics] = {}
+        self._kin_at = -1  # the _kin_stamp self._kin was computed at
         self._kin_stamp = 0
         self._external_tick = -1
         self._external = np.zeros(self.model.nv)
@@ -450,50 +449,76 @@ class Cell:
         s = self.arms[arm].site
         return self.data.site_xpos[s].copy(), self.data.site_xmat[s].reshape(3, 3).copy()
 
+    def _init_kinematics(self) -> None:
+        """Index tables for :meth:`kinematics`, which computes every arm at once."""
+        arms = list(self.arms.values())
+        nv = self.model.nv
+        self._jac_full = np.zeros((len(arms), 6, nv))  # every arm's site Jacobian, all dofs
+        # Flat indices of each arm's own columns in _jac_full: one gather for all arms.
+        rows = np.arange(6)[None, :, None]
+        self._jac_cols = (np.arange(len(arms))[:, None, None] * 6 + rows) * nv + np.stack(
+            [a.dof for a in arms]
+        )[:, None, :]
+        self._qpos_idx = np.stack([a.qpos for a in arms])
+        self._dof_idx = np.stack([a.dof for a in arms])
+        self._sites = np.array([a.site for a in arms])
+        self._act_idx = np.stack([a.act for a in arms])
+        self._tau_max = np.stack([a.tau_max for a in arms])
+        self._prev_vel = np.zeros((len(arms), 3))
+        self._acc = np.zeros((len(arms), 3))
+
     def kinematics(self, arm: str) -> ArmKinematics:
-        """The arm's kinematics at the current state (cached until the next step)."""
-        cached = self._kin.get(arm)
-        if cached is not None and cached[0] == self._kin_stamp:
-            return cached[1]
-        a = self.arms[arm]
-        d = self.data
-        jac_full = self._jac[arm]
-        mujoco.mj_jacSite(self.model, d, jac_full[:3], jac_full[3:], a.site)
-        jac = jac_full[:, a.dof]  # fancy indexing: a copy, as are q, dq, bias
-        dq = d.qvel[a.dof]
-        kin = ArmKinematics(
-            d.qpos[a.qpos],
-            dq,
-            d.site_xpos[a.site].copy(),
-            d.site_xmat[a.site].reshape(3, 3).copy(),
-            jac,
-            np.linalg.solve(jac @ jac.T + _EPS_I6, jac),
-            jac @ dq,
-            d.qfrc_bias[a.dof],
-        )
-        self._kin[arm] = (self._kin_stamp, kin)
-        return kin
+        """The arm's kinematics at the current state (cached until the next step).
 
-    def bias_torques(self, arm: str) -> np.ndarray:
-        """Gravity + Coriolis torques (7,) [Nm] the robot model compensates."""
-        return self.data.qfrc_bias[self.arms[arm].dof].copy()
+        The first call after a step computes every arm in one pass: the
+        per-call cost of numpy on 6x7 matrices, not the arithmetic, is what a
+        1 kHz tick pays, so the arms share each call.
+        """
+        if self._kin_at != self._kin_stamp:
+            self._compute_kinematics()
+        return self._kin[arm]
 
-    def measured_torques(self, arm: str) -> np.ndarray:
-        """``tau_J``: what the joint torque sensors read (7,) [Nm]."""
-        a = self.arms[arm]
-        return self.data.actuator_force[a.act].copy()
+    def kinematics_all(self) -> ArmKinematics:
+        """Every arm's kinematics stacked along a first axis, in ``arms`` order (cached)."""
+        if self._kin_at != self._kin_stamp:
+            self._compute_kinematics()
+        return self._kin_all
 
-    def _noise(self) -> np.ndarray:
-        """Next (6,) sensor-noise sample; drawn in blocks (one RNG call per block)."""
-        if self._noise_next >= len(self._noise_block):
+    def _compute_kinematics(self) -> None:
+        m, d = self.model, self.data
+        full = self._jac_full
+        for i, a in enumerate(self.arms.values()):
+            mujoco.mj_jacSite(m, d, full[i, :3], full[i, 3:], a.site)
+        jac = full.reshape(-1)[self._jac_cols]  # (arms, 6, 7), a copy
+        dq = d.qvel[self._dof_idx]  # fancy indexing: copies, as are q and bias
+        jac_pinv_t = np.linalg.solve(jac @ jac.transpose(0, 2, 1) + _EPS_I6, jac)
+        twist = (jac @ dq[:, :, None])[:, :, 0]
+        q = d.qpos[self._qpos_idx]
+        bias = d.qfrc_bias[self._dof_idx]
+        pos = d.site_xpos[self._sites]
+        rot = d.site_xmat[self._sites].reshape(-1, 3, 3)
+        self._kin_all = ArmKinematics(q, dq, pos, rot, jac, jac_pinv_t, twist, bias)
+        self._kin = {
+            name: ArmKinematics(q[i], dq[i], pos[i], rot[i], jac[i], jac_pinv_t[i], twist[i], bias[i])
+            for i, name in enumerate(self.arms)
+        }
+        self._kin_at = self._kin_stamp
+
+    def measured_torques(self) -> np.ndarray:
+        """``tau_J`` of every arm (arms, 7) [Nm]: what the joint torque sensors read."""
+        return self.data.actuator_force[self._act_idx]
+
+    def _noise(self, rows: int) -> np.ndarray:
+        """The next ``rows`` (rows, 6) sensor-noise samples; drawn in blocks (one RNG call per block)."""
+        if self._noise_next + rows > len(self._noise_block):
             self._noise_block = self.rng.normal(0.0, 1.0, (NOISE_BLOCK, 6)) * self._noise_sigma
             self._noise_next = 0
-        row = self._noise_block[self._noise_next]
-        self._noise_next += 1
-        return row
+        out = self._noise_block[self._noise_next : self._noise_next + rows]
+        self._noise_next += rows
+        return out
 
-    def external_wrench_estimate(self, arm: str, kin: ArmKinematics | None = None) -> np.ndarray:
-        """``O_F_ext_hat_K`` (6,): the wrench the robot exerts on its environment.
+    def external_wrenches(self) -> np.ndarray:
+        """``O_F_ext_hat_K`` of every arm (arms, 6): the wrench each exerts on its environment.
 
         The true external joint torques are what the constraints (grasp,
         contacts) apply to the arm; mapping them through the Jacobian
@@ -501,14 +526,13 @@ class Cell:
         its joint torque sensors. Added: the model error ``m_e * xdd`` and
         sensor noise (``scene.sensor``).
         """
-        a = self.arms[arm]
-        kin = self.kinematics(arm) if kin is None else kin
-        tau_ext = self._external_constraint_torques()[a.dof]
+        kin = self.kinematics_all()
+        tau_ext = self._external_constraint_torques()[self._dof_idx]
         # J^T F = tau  =>  F = (J J^T)^-1 J tau; the sign turns the force on
         # the robot into the force the robot exerts (libfranka's convention).
-        f_on_robot = kin.jac_pinv_t @ tau_ext
-        wrench = self._noise() - f_on_robot
-        wrench[:3] += self.scene.sensor.model_error_mass_kg * self._acc[arm]
+        f_on_robot = (kin.jac_pinv_t @ tau_ext[:, :, None])[:, :, 0]
+        wrench = self._noise(len(tau_ext)) - f_on_robot
+        wrench[:, :3] += self.scene.sensor.model_error_mass_kg * self._acc
         return wrench
 
     def _external_constraint_torques(self) -> np.ndarray:
@@ -532,22 +556,23 @@ class Cell:
         return self._external
 
     # ----------------------------------------------------------------- stepping
-    def apply_torques(self, arm: str, tau: np.ndarray) -> bool:
-        """Write one arm's joint torques; returns False if they had to be changed.
+    def apply_torques(self, tau: np.ndarray) -> list[bool]:
+        """Write every arm's joint torques (arms, 7); per arm, False if they had to be changed.
 
-        Non-finite torques never reach the physics (they are replaced by zero
-        plus gravity compensation); finite ones are clipped to the joint limits.
+        Non-finite torques never reach the physics (that arm gets zero plus
+        gravity compensation); finite ones are clipped to the joint limits.
         """
-        a = self.arms[arm]
+        ok = [True] * len(tau)
         if not math.isfinite(float(tau.sum())):
-            self.data.ctrl[a.act] = np.clip(self.bias_torques(arm), -a.tau_max, a.tau_max)
-            return False
-        peak = float(np.abs(tau / a.tau_max).max())
-        if peak > 1.0:
-            self.data.ctrl[a.act] = np.clip(tau, -a.tau_max, a.tau_max)
-            return False
-        self.data.ctrl[a.act] = tau
-        return True
+            bad = ~np.isfinite(tau).all(axis=1)
+            tau = np.where(bad[:, None], self.data.qfrc_bias[self._dof_idx], tau)
+            ok = (~bad).tolist()
+        over = (np.abs(tau) > self._tau_max).any(axis=1)
+        if over.any():
+            tau = np.clip(tau, -self._tau_max, self._tau_max)
+            ok = (np.array(ok) & ~over).tolist()
+        self.data.ctrl[self._act_idx] = tau
+        return ok
 
     def step(self) -> None:
         """Advance one control period (``scene.substeps`` physics steps)."""
@@ -555,11 +580,10 @@ class Cell:
             mujoco.mj_step(self.model, self.data)
         self._tick += 1
         self._kin_stamp += 1
-        dt = self.scene.control_period_s
-        for name in self.arms:
-            v = self.kinematics(name).twist[:3]
-            self._acc[name] = (v - self._prev_vel[name]) / dt
-            self._prev_vel[name] = v
+        self._compute_kinematics()
+        v = self._kin_all.twist[:, :3]
+        self._acc = (v - self._prev_vel) / self.scene.control_period_s
+        self._prev_vel = v
 
     @property
     def time_s(self) -> float:

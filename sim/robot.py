@@ -153,6 +153,8 @@ class ArmController:
         self._target = np.zeros(3)
         self._ff_world = np.zeros(6)
         self._force_obj = np.zeros(3)
+        self._force_world = np.zeros(3)  # _force_obj in the world
+        self._profile_world = np.zeros(3)  # the profile's axis in the world
         self._velocity_world: np.ndarray | None = None
 
     # ------------------------------------------------------------- set-points
@@ -163,6 +165,8 @@ class ArmController:
         self._frame_rot = np.eye(3)
         self._target = np.asarray(pos_m, dtype=float).copy()
         self._ff_world = np.zeros(6)
+        self._force_obj = np.zeros(3)
+        self._force_world = np.zeros(3)
         self._velocity_world = None
         self._sp = ImpedanceSetpoint.make(
             self._target,
@@ -207,7 +211,11 @@ class ArmController:
             stiffness6=sp.stiffness6,
             damping6=sp.damping6,
             force_world_n=np.zeros(3),
+            stiffness_world=sp.stiffness_world,
+            damping_world=sp.damping_world,
         )
+        self._force_world = sp.frame_rot @ ready.force_obj
+        self._profile_world = sp.frame_rot[:, cmd.profile_axis].copy()
 
     # ------------------------------------------------------------------ ticks
     def feedforward_obj(self, now_s: float) -> np.ndarray:
@@ -233,9 +241,14 @@ class ArmController:
             step = self._velocity_world * dt_s
             nxt = self._target + step
             lead = nxt - pos_m
-            if np.linalg.norm(lead) <= MAX_TARGET_LEAD_M or np.dot(lead, step) < 0:
+            if float(lead @ lead) <= MAX_TARGET_LEAD_M**2 or float(lead @ step) < 0.0:
                 self._target = nxt
-        f_world = self._frame_rot @ self.feedforward_obj(now_s)
+        # feedforward_obj(now_s) in the world, from the parts rotated at the switch
+        f_world = self._force_world
+        cmd = self.cmd
+        if cmd is not None and cmd.profile_f_max_n:
+            frac = profile_fraction(cmd.profile, now_s - self._t0, cmd.profile_t_rise_s)
+            f_world = f_world + self._profile_world * (cmd.profile_f_max_n * frac)
         # Updated in place: no allocation per tick.
         sp.pos_m[:] = self._target
         sp.force_world_n[:] = f_world

@@ -18,7 +18,6 @@ from sim.robot import ArmController, Prepared, Rejection, prepare
 # control_command_success_rate is taken over this many recent ticks, as
 # libfranka does over its last 100 commands.
 SUCCESS_WINDOW_TICKS = 100
-_HOMOGENEOUS = np.eye(4)
 
 
 class ArmSnapshot(NamedTuple):
@@ -52,6 +51,8 @@ class CellRunner:
             self.controllers[name] = ctl
             self._ok[name] = deque([True] * SUCCESS_WINDOW_TICKS, maxlen=SUCCESS_WINDOW_TICKS)
             self._ok_count[name] = SUCCESS_WINDOW_TICKS
+        self._pose = np.tile(np.eye(4), (len(self.controllers), 1, 1))  # homogeneous, rewritten per tick
+        self._tau = np.zeros((len(self.controllers), 7))  # this tick's torques, one row an arm
 
     @property
     def time_s(self) -> float:
@@ -92,33 +93,39 @@ class CellRunner:
         cell = self.cell
         now = cell.time_s
         dt = cell.scene.control_period_s
-        for name, ctl in self.controllers.items():
-            tau = ctl.torques(now, dt, cell.kinematics(name))
-            ok = cell.apply_torques(name, tau)
+        tau = self._tau
+        for i, (name, ctl) in enumerate(self.controllers.items()):
+            tau[i] = ctl.torques(now, dt, cell.kinematics(name))
+        for name, ok in zip(self.controllers, cell.apply_torques(tau), strict=True):
             window = self._ok[name]
             self._ok_count[name] += int(ok) - int(window[0])
             window.append(ok)
         cell.step()
         self.tick_count += 1
-        return {name: self.snapshot(name) for name in self.controllers}
+        return self._snapshots()
 
-    def snapshot(self, name: str) -> ArmSnapshot:
+    def _snapshots(self) -> dict[str, ArmSnapshot]:
+        """Every arm's report, from the cell's stacked arrays (one numpy call serves all arms)."""
         cell = self.cell
-        kin = cell.kinematics(name)
-        t = _HOMOGENEOUS.copy()
-        t[:3, :3] = kin.rot
-        t[:3, 3] = kin.pos_m
-        ok = self._ok[name]
-        ctl = self.controllers[name]
-        return ArmSnapshot(
-            q_rad=kin.q,
-            dq_rad_s=kin.dq,
-            tau_J_Nm=cell.measured_torques(name),
-            O_T_EE=t,
-            O_dP_EE=kin.twist,
-            O_F_ext_hat_K=cell.external_wrench_estimate(name, kin),
-            O_F_ff_K=ctl.ff_wrench_world,
-            control_command_success_rate=self._ok_count[name] / len(ok),
-            mp_id=ctl.mp_id,
-            grasping=cell.grasping(name),
-        )
+        kin = cell.kinematics_all()
+        pose = self._pose
+        pose[:, :3, :3] = kin.rot
+        pose[:, :3, 3] = kin.pos_m
+        poses = pose.copy()
+        tau_j = cell.measured_torques()
+        f_ext = cell.external_wrenches()
+        return {
+            name: ArmSnapshot(
+                q_rad=kin.q[i],
+                dq_rad_s=kin.dq[i],
+                tau_J_Nm=tau_j[i],
+                O_T_EE=poses[i],
+                O_dP_EE=kin.twist[i],
+                O_F_ext_hat_K=f_ext[i],
+                O_F_ff_K=ctl.ff_wrench_world,
+                control_command_success_rate=self._ok_count[name] / SUCCESS_WINDOW_TICKS,
+                mp_id=ctl.mp_id,
+                grasping=cell.grasping(name),
+            )
+            for i, (name, ctl) in enumerate(self.controllers.items())
+        }
