@@ -613,23 +613,25 @@ class Cell:
         if not hits.size:
             return self._no_contacts
         n = len(self.clip_names)
+        side0 = clip0[hits] >= 0  # else the clip is the second geom
+        g = np.where(side0, geoms[hits, 0], geoms[hits, 1])
+        ci = self.geom_clip[g]
+        part = self.geom_part[g]
+        local = np.empty((len(hits), 6))
+        for row, k in enumerate(hits.tolist()):
+            mujoco.mj_contactForce(m, d, k, local[row])
+        # To the world (frame rows are the contact axes); the contact force acts
+        # on the second object along +normal, so a clip first takes it as is.
+        fw = np.einsum("kji,kj->ki", d.contact.frame[hits].reshape(-1, 3, 3), local[:, :3])
+        fw[~side0] *= -1.0
+        force = np.zeros((n, 3))
+        np.add.at(force, ci, fw)
         touch = np.zeros(n, bool)
         base = np.zeros(n, bool)
         rear = np.zeros(n, bool)
-        force = np.zeros((n, 3))
-        f6 = np.zeros(6)
-        for k in hits:
-            side = 0 if clip0[k] >= 0 else 1
-            g = geoms[k, side]
-            ci = self.geom_clip[g]
-            mujoco.mj_contactForce(m, d, int(k), f6)
-            fw = d.contact.frame[k].reshape(3, 3).T @ f6[:3]
-            # The contact force acts on the second object along +normal.
-            force[ci] += fw if side == 0 else -fw
-            part = self.geom_part[g]
-            rear[ci] |= part == PART_REAR
-            touch[ci] |= part == PART_OPENING
-            base[ci] |= part == PART_BASE
+        touch[ci[part == PART_OPENING]] = True
+        base[ci[part == PART_BASE]] = True
+        rear[ci[part == PART_REAR]] = True
         resist = -np.einsum("ck,ck->c", force, self._clip_rot[:, :, 1])
         return ClipContacts(touch, base, rear, np.linalg.norm(force, axis=1), resist)
 
