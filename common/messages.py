@@ -215,7 +215,9 @@ def _array_converter(spec: _ArraySpec) -> _Converter:
         # A NaN or inf anywhere makes the sum non-finite, so a finite sum proves all
         # finite; only an overflowing sum of huge values takes the exact test.
         # Python's sum of floats is cheaper here than np.isfinite and never warns.
-        finite = not is_float or math.isfinite(sum(a.ravel().tolist()))
+        # A flat list off the wire is summed as it is: no second list from the array.
+        flat = value if type(value) is list and a.ndim == 1 else None
+        finite = not is_float or math.isfinite(sum(a.ravel().tolist() if flat is None else flat))
         if not finite and not np.isfinite(a).all():
             where = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
             raise _Bad(f"non-finite value {a[where]} at index {where}")
@@ -244,7 +246,8 @@ _SCALAR_CONVERTERS: dict[Any, Callable[[_ScalarSpec | None], _Converter]] = {
 class Message:
     """Base of every message kind; build kinds with the :func:`message` decorator."""
 
-    __slots__ = ()
+    # _wire: the wire form, made by from_arrays (a message built otherwise has none)
+    __slots__ = ("_wire",)
 
     KIND: ClassVar[str]  # wire "kind", set by @message
     _CONVERTERS: ClassVar[tuple[tuple[str, _Converter], ...]]
@@ -274,21 +277,28 @@ class Message:
         dtype and shape by construction): skips the per-field conversion but
         still proves every float finite with one sum, so a NaN from the
         physics can never go out. Scalars are not checked; use the ordinary
-        constructor for anything built from outside input.
+        constructor for anything built from outside input. The wire form is
+        made here too, from the lists the sum needs, so :func:`encode` only
+        packs it.
 
         Raises:
             MessageError: a float field or array holds a non-finite value.
         """
         msg = object.__new__(cls)
         total = 0.0
+        wire: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": cls.KIND}
         for name, is_array in cls._FIELDS:
             value = fields[name]
             if is_array:
+                items = value.tolist()
+                wire[name] = items
                 if value.dtype.kind == "f":
                     # Python's sum of the floats: a third of what numpy's costs on arrays this small.
-                    total += sum(value.ravel().tolist())
-            elif isinstance(value, float):  # np.float64 is a float too
-                total += value
+                    total += sum(items) if value.ndim == 1 else sum(value.ravel().tolist())
+            else:
+                wire[name] = value
+                if isinstance(value, float):  # np.float64 is a float too
+                    total += value
             object.__setattr__(msg, name, value)
         if not math.isfinite(total):
             for name, is_array in cls._FIELDS:  # slow path: name the field
@@ -297,6 +307,7 @@ class Message:
                     isinstance(value, float) and not math.isfinite(value)
                 ):
                     raise MessageError(cls.KIND, name, "non-finite value")
+        object.__setattr__(msg, "_wire", wire)
         return msg
 
     def check(self) -> None:
@@ -403,10 +414,12 @@ def encode(msg: Message) -> bytes:
     cls = type(msg)
     if _KINDS.get(getattr(cls, "KIND", "")) is not cls:
         raise TypeError(f"not a registered message kind: {cls!r}")
-    wire: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": cls.KIND}
-    for name, is_array in cls._FIELDS:
-        value = getattr(msg, name)
-        wire[name] = value.tolist() if is_array else value
+    wire: dict[str, Any] | None = getattr(msg, "_wire", None)
+    if wire is None:
+        wire = {"v": SCHEMA_VERSION, "kind": cls.KIND}
+        for name, is_array in cls._FIELDS:
+            value = getattr(msg, name)
+            wire[name] = value.tolist() if is_array else value
     return msgpack.packb(wire, use_bin_type=True)
 
 
