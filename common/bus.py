@@ -38,6 +38,7 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"  # listen here by default: never on all interfaces
 
 M = TypeVar("M", bound=Message)
+T = TypeVar("T")  # what an inbox holds: a message kind, or raw samples
 
 OnError = Callable[[str, Exception], None]
 Mode = Literal["peer", "client"]
@@ -202,18 +203,18 @@ class Publisher(Protocol):
     def undeclare(self) -> None: ...
 
 
-class Inbox(Protocol[M]):
+class Inbox(Protocol[T]):
     """Pull-style subscription; undecodable payloads are skipped and counted."""
 
-    def try_recv(self) -> M | None:
+    def try_recv(self) -> T | None:
         """The next message, or None at once if there is none."""
         ...
 
-    def drain(self) -> list[M]:
+    def drain(self) -> list[T]:
         """Every message waiting now, oldest first."""
         ...
 
-    def recv(self, timeout_s: float) -> M | None:
+    def recv(self, timeout_s: float) -> T | None:
         """The next message, waiting up to ``timeout_s`` [s]; None on timeout."""
         ...
 
@@ -266,6 +267,14 @@ class Bus(Protocol):
         ``keep_latest=True``: when full, the oldest is dropped (zenoh RingChannel).
         ``keep_latest=False``: when full, delivery blocks until the consumer pulls
         (zenoh FifoChannel) -- a slow consumer then stalls the whole session.
+        """
+        ...
+
+    def queue_raw(self, key: str, *, maxlen: int, keep_latest: bool) -> Inbox[tuple[str, bytes]]:
+        """:meth:`queue` of the payloads undecoded, as ``(sample_key, payload)``.
+
+        For a reader that needs a field or two of many samples (a benchmark
+        timing 1 kHz states): it parses what it reads, and checks it.
         """
         ...
 
@@ -434,6 +443,29 @@ class _DecodingInbox:
         self._handle.undeclare()
 
 
+class _PlainInbox:
+    """A raw inbox with the :class:`Inbox` API: samples as ``(key, payload)``."""
+
+    def __init__(self, bus: _BusBase, raw: _RawInbox) -> None:
+        self._raw = raw
+        self._handle = _Handle(bus, raw.undeclare)
+
+    def try_recv(self) -> tuple[str, bytes] | None:
+        return self._raw.try_recv()
+
+    def drain(self) -> list[tuple[str, bytes]]:
+        out = []
+        while (sample := self._raw.try_recv()) is not None:
+            out.append(sample)
+        return out
+
+    def recv(self, timeout_s: float) -> tuple[str, bytes] | None:
+        return self._raw.recv(timeout_s)
+
+    def undeclare(self) -> None:
+        self._handle.undeclare()
+
+
 class _BusBase:
     """The typed :class:`Bus` API over an implementation's byte-level primitives."""
 
@@ -521,10 +553,16 @@ class _BusBase:
     def queue(
         self, key: str, *, maxlen: int, keep_latest: bool, expect: type[Message] | None = None
     ) -> Inbox[Any]:
+        return _DecodingInbox(self, self._open_queue(key, maxlen, keep_latest), expect)
+
+    def queue_raw(self, key: str, *, maxlen: int, keep_latest: bool) -> Inbox[tuple[str, bytes]]:
+        return _PlainInbox(self, self._open_queue(key, maxlen, keep_latest))
+
+    def _open_queue(self, key: str, maxlen: int, keep_latest: bool) -> _RawInbox:
         if type(maxlen) is not int or maxlen < 1:
             raise ConfigError("maxlen", maxlen, "must be an int >= 1")
         self._check_open()
-        return _DecodingInbox(self, self._raw_queue(key, maxlen, keep_latest), expect)
+        return self._raw_queue(key, maxlen, keep_latest)
 
     def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> Declared:
         def deliver(sample_key: str, data: bytes) -> None:

@@ -56,11 +56,12 @@ from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any
 
+import msgpack
 import numpy as np
 
-from common.bus import BusConfig, ZenohBus
+from common.bus import BusConfig, Inbox, ZenohBus
 from common.keys import Keys
-from common.messages import ArmState, ContactEvent, MPContext, SimStatus
+from common.messages import SCHEMA_VERSION, ArmState, ContactEvent, MPContext, SimStatus
 from services.processes import Child, free_port, python_module, spawn, stop_all
 
 CELL = "bench"
@@ -132,6 +133,28 @@ class Unmatched:
 
 
 FirstStates = dict[int, dict[str, tuple[int, int]]]  # mp_id -> arm -> (wall_ns, stamp_ns)
+StateFields = tuple[str, int, int, int]  # what the bench reads of an ArmState: arm, mp_id, stamp_ns, wall_ns
+
+
+def state_fields(data: bytes) -> StateFields | None:
+    """The four fields the bench times of an ``ArmState`` payload; None if it is not one.
+
+    The bench reads 2000 states a second on the machine it measures, so it
+    unpacks them without building (and checking) whole messages: a fraction of
+    the cost of ``decode``. What it reads it checks.
+    """
+    try:
+        wire = msgpack.unpackb(data)
+    except (ValueError, TypeError, msgpack.UnpackException):
+        return None
+    if type(wire) is not dict or wire.get("kind") != ArmState.KIND or wire.get("v") != SCHEMA_VERSION:
+        return None
+    arm, mp_id, stamp_ns, wall_ns = (wire.get(k) for k in ("arm", "mp_id", "stamp_ns", "wall_ns"))
+    if type(arm) is str and type(mp_id) is int and type(stamp_ns) is int and type(wall_ns) is int:
+        return arm, mp_id, stamp_ns, wall_ns
+    return None
+
+
 Applied = dict[int, dict[str, int]]  # mp_id -> arm -> SimStatus.wall_ns of the sim's "reflex" report
 
 
@@ -156,18 +179,19 @@ class Collector:
     # cci events whose tick had not been heard from both arms yet: stamp_ns -> index in events
     _pending: dict[int, int] = field(default_factory=dict)
 
-    def on_state(self, m: ArmState) -> None:
+    def on_state(self, m: StateFields) -> None:
+        arm, mp_id, stamp_ns, wall_ns = m
         with self.lock:
-            if self._last_mp.get(m.arm) != m.mp_id:
-                self._last_mp[m.arm] = m.mp_id
-                self.first_state.setdefault(m.mp_id, {}).setdefault(m.arm, (m.wall_ns, m.stamp_ns))
-            wall, arms = self._ticks.get(m.stamp_ns, (0, 0))
-            tick = (max(wall, m.wall_ns), arms + 1)
-            self._ticks[m.stamp_ns] = tick
+            if self._last_mp.get(arm) != mp_id:
+                self._last_mp[arm] = mp_id
+                self.first_state.setdefault(mp_id, {}).setdefault(arm, (wall_ns, stamp_ns))
+            wall, arms = self._ticks.get(stamp_ns, (0, 0))
+            tick = (max(wall, wall_ns), arms + 1)
+            self._ticks[stamp_ns] = tick
             if len(self._ticks) > TICK_RING:
                 del self._ticks[next(iter(self._ticks))]
-            if self._pending and tick[1] >= len(ARMS) and m.stamp_ns in self._pending:
-                self._resolve(self._pending.pop(m.stamp_ns), tick[0])
+            if self._pending and tick[1] >= len(ARMS) and stamp_ns in self._pending:
+                self._resolve(self._pending.pop(stamp_ns), tick[0])
 
     def on_status(self, m: SimStatus) -> None:
         if m.code == "reflex":
@@ -311,6 +335,7 @@ class RunResult:
     samples: list[Sample]
     unmatched: list[Unmatched]
     events: int
+    bad_states: int = 0  # arm_state payloads that were not ArmState messages
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -321,8 +346,17 @@ class RunResult:
             "wall_s": round(self.wall_s, 1),
             "cci_events": self.events,
             "reactions": [s.reaction for s in self.samples],
+            # each reaction's own numbers, in the order above: where a tail comes from
+            "reaction_ms": [_ms(s.reaction_ns) for s in self.samples],
+            "detection_ms": [_ms(s.detection_ns) for s in self.samples],
+            "ticks": [s.ticks for s in self.samples],
             "unmatched": [u.to_json() for u in self.unmatched],
+            "bad_states": self.bad_states,
         }
+
+
+def _ms(ns: int | None) -> float | None:
+    return None if ns is None else round(ns * 1e-6, 3)
 
 
 def _tail(children: Sequence[Child], lines: int = 15) -> str:
@@ -339,6 +373,7 @@ def run_once(
     children: list[Child] = []
     t0 = time.monotonic()
     sup_exit: int | None = None
+    bad_states = 0
     col = Collector()
     try:
         children.append(
@@ -358,7 +393,7 @@ def run_once(
                 [keys.alive("sim", "sim"), keys.alive("estimator", "estimator")], START_TIMEOUT_S
             ):
                 raise RuntimeError("the sim or the estimator did not come up:\n" + _tail(children))
-            states = bus.queue(keys.arm_state_all(), maxlen=STATE_BUFFER, keep_latest=True, expect=ArmState)
+            states = bus.queue_raw(keys.arm_state_all(), maxlen=STATE_BUFFER, keep_latest=True)
             bus.subscribe(keys.sim_status(), col.on_status, expect=SimStatus)
             bus.subscribe(keys.estimator_events(), col.on_event, expect=ContactEvent)
             bus.subscribe(keys.supervisor_context(), col.on_context, expect=MPContext)
@@ -381,16 +416,28 @@ def run_once(
             deadline = time.monotonic() + timeout_s
             while sup.alive() and time.monotonic() < deadline:
                 time.sleep(POLL_S)
-                for m in states.drain():
-                    col.on_state(m)
+                bad_states += _take_states(states, col)
             sup_exit = sup.returncode
-            for m in states.drain():
-                col.on_state(m)
+            bad_states += _take_states(states, col)
     finally:
         codes = stop_all(children)
     events, mp_names, first_state, applied = col.snapshot()
     samples, unmatched = match(events, mp_names, first_state, int(window_ms * 1e6), applied=applied)
-    return RunResult(fixture, seed, sup_exit, codes, time.monotonic() - t0, samples, unmatched, len(events))
+    return RunResult(
+        fixture, seed, sup_exit, codes, time.monotonic() - t0, samples, unmatched, len(events), bad_states
+    )
+
+
+def _take_states(states: Inbox[tuple[str, bytes]], col: Collector) -> int:
+    """Hand the buffered arm states to ``col``; returns how many were not ``ArmState`` payloads."""
+    bad = 0
+    for _, data in states.drain():
+        fields = state_fields(data)
+        if fields is None:
+            bad += 1
+        else:
+            col.on_state(fields)
+    return bad
 
 
 # --------------------------------------------------------------------------- the benchmark

@@ -26,7 +26,7 @@ from common.bus import (
 )
 from common.errors import ClipFixError, ConfigError, MessageError, QueryError
 from common.keys import Keys
-from common.messages import ArmState, GripperCommand, Message, SimStatus, encode
+from common.messages import ArmState, GripperCommand, Message, SimStatus, decode, encode
 
 SEED = 7
 WAIT_S = 5.0  # upper bound for anything to cross loopback zenoh [s]
@@ -274,6 +274,28 @@ def test_a_queue_needs_a_positive_maxlen(network) -> None:
 
     with pytest.raises(ConfigError, match="maxlen=0 is invalid"):
         receiver.queue(KEYS.sim_status(), maxlen=0, keep_latest=True)
+
+
+def test_a_raw_queue_hands_over_the_payloads_as_sent_and_decodes_nothing(network) -> None:
+    sender, receiver, _ = network
+    inbox = receiver.queue_raw(KEYS.arm_state_all(), maxlen=2, keep_latest=True)
+
+    sender.put_raw(KEYS.arm_state("left"), b"junk")
+    for seq in range(3):
+        sender.publisher(KEYS.arm_state("right")).put(arm_state(seq))
+
+    got = inbox.drain()
+    assert [key for key, _ in got] == [KEYS.arm_state("right")] * 2
+    assert [decode(data).seq for _, data in got] == [1, 2]  # the oldest went first
+    assert receiver.decode_errors == 0
+    assert inbox.try_recv() is None
+
+
+def test_a_raw_queue_needs_a_positive_maxlen(network) -> None:
+    _, receiver, _ = network
+
+    with pytest.raises(ConfigError, match="maxlen=-1 is invalid"):
+        receiver.queue_raw(KEYS.sim_status(), maxlen=-1, keep_latest=False)
 
 
 # --------------------------------------------------------------------------- in-memory liveliness
@@ -564,6 +586,21 @@ def test_a_zenoh_fifo_queue_delivers_every_command_in_order(zenoh_pair) -> None:
     got = [inbox.recv(timeout_s=WAIT_S) for _ in range(5)]
     assert [m.seq for m in got if m is not None] == [0, 1, 2, 3, 4]
     assert peer.decode_errors == 1
+
+
+def test_a_zenoh_raw_queue_hands_over_every_payload_undecoded(zenoh_pair) -> None:
+    hub, peer, _ = zenoh_pair
+    inbox = peer.queue_raw(KEYS.arm_state_all(), maxlen=16, keep_latest=False)
+    publisher = hub.publisher(KEYS.arm_state("left"), drop=False)
+    assert wait_until(lambda: publisher.matching)
+
+    hub.put_raw(KEYS.arm_state("left"), b"junk")
+    publisher.put(arm_state(4))
+
+    got = [inbox.recv(timeout_s=WAIT_S) for _ in range(2)]
+    assert got[0] == (KEYS.arm_state("left"), b"junk")
+    assert got[1] is not None and decode(got[1][1]).seq == 4
+    assert peer.decode_errors == 0
 
 
 def test_a_zenoh_token_appears_and_disappears_when_its_session_closes(zenoh_pair) -> None:
