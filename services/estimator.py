@@ -112,7 +112,7 @@ class EstimatorNode:
         self.costs.append(time.perf_counter() - t0)
         self.processed += 1
         self.last_stamp_ns = t.stamp_ns
-        self._pub_ind.put(indicators_of(t, out, time.monotonic_ns()))
+        # Events first: the sim's reflexes wait on them, the indicators' readers do not.
         for d, state in out.events:
             self._event_seq += 1
             event = contact_event_of(self.core, t, d, state, self._event_seq, time.monotonic_ns())
@@ -125,6 +125,7 @@ class EstimatorNode:
                     list(self.core.zeta("cci")),
                     t.stamp_ns * 1e-9,
                 )
+        self._pub_ind.put(indicators_of(t, out, time.monotonic_ns()))
 
     # ---------------------------------------------------------- main thread
     def publish_status(self) -> EstimatorStatus:
