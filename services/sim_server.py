@@ -266,11 +266,23 @@ class SimServer:
 
     # ---------------------------------------------------------------- inputs
     def _take_commands(self) -> tuple[list[MPCommand], int]:
-        """Apply this tick's commands, then fire the reflexes its events name.
+        """Fire the reflexes this tick's events name, then take the tick's commands.
 
-        Returns the reflexes applied and when (``monotonic_ns``): from here on
-        the tick's torques follow them.
+        Events first: nothing stands between a contact event and the switch it
+        fires. A command without a trigger (or a hold) for the same arm in the
+        same tick still wins, as a commander's own switch racing the event
+        must: it replaces the fired set-point before any torque follows it,
+        and that reflex is not reported.
+
+        Returns the reflexes in force and when they were applied
+        (``monotonic_ns``): from there on the tick's torques follow them.
         """
+        # Armed commands were checked and resolved on arrival: firing only switches.
+        fired = {reflex.cmd.arm: reflex for reflex in self.reflexes.fire(self._events_in.drain())}
+        for reflex in fired.values():
+            self.runner.switch(reflex)
+        applied_ns = time.monotonic_ns()
+        self._check_commanders()
         for arm in self.arms:
             for grip in self._grip_in[arm].drain():
                 if self.runner.grasp(arm, grip.grasp):
@@ -297,12 +309,12 @@ class SimServer:
                 else:
                     self.runner.switch(ready)
                     self.reflexes.disarm(arm)
+                    fired.pop(arm, None)
                 self._note_commander(cmd.commander)
-        # Armed commands were checked and resolved on arrival: firing only switches.
-        fired = self.reflexes.fire(self._events_in.drain())
-        for ready in fired:
-            self.runner.switch(ready)
-        return [ready.cmd for ready in fired], time.monotonic_ns()
+        held = [arm for arm in fired if self.runner.controllers[arm].holding]  # the commander was lost
+        for arm in held:
+            del fired[arm]
+        return [reflex.cmd for reflex in fired.values()], applied_ns
 
     def _reject(self, cmd: MPCommand, problems: list[Rejection]) -> None:
         """Report ``problems`` of ``cmd`` on the status key."""
@@ -424,7 +436,6 @@ class SimServer:
             if end_tick is not None and self.runner.tick_count >= end_tick:
                 break
             start = time.perf_counter()
-            self._check_commanders()
             fired, applied_ns = self._take_commands()
             snaps = self.runner.tick()
             self._publish(snaps)

@@ -16,8 +16,10 @@ estimator's event names it. The rules, per arm:
 - a ``ContactEvent`` fires every armed command whose detector, attempt and
   contact-state sequence are the event's; each fires once.
 
-The sim applies the commands of a tick before the events of that tick, so a
-commander's own switch that races the event (a time limit ending the MP) wins.
+The sim fires the events of a tick first (nothing stands between an event
+and its switch), then applies the tick's commands; a commander's own switch
+that races the event (a time limit ending the MP) still wins: it replaces the
+fired set-point before any torque follows it, and the reflex is not reported.
 With real arms the same table sits in the process that runs the FCI control
 callback; it needs nothing of the physics.
 """

@@ -1,0 +1,82 @@
+"""The sim loop's order within a tick: a contact event fires its reflex before the tick's
+commands are taken, and a commander's own switch in the same tick still wins."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from common.bus import InMemoryBus, InMemoryNetwork
+from common.keys import Keys
+from common.messages import ContactEvent, SimStatus
+from common.primitives import FixtureFrame, SkillParams, set_points
+from common.setpoints import armed
+from services.sim_server import SimServer
+from sim.physics import Cell
+from sim.runner import CellRunner
+from sim.scene import Scene
+
+SCENE = Scene().at_fixture("P1")
+KEYS = Keys("unit")
+COMMANDER = "unit-test"
+ARMS = ("left", "right")
+
+
+def contact_event(attempt: int, zeta: list[int]) -> ContactEvent:
+    return ContactEvent(
+        stamp_ns=0, seq=0, mp_id=0, attempt=attempt, fixture="P1", detector="cci", state=zeta[-1],
+        zeta=np.array(zeta, float), zeta_t_s=np.zeros(len(zeta)), wall_ns=time.monotonic_ns(),
+    )  # fmt: skip
+
+
+@pytest.fixture
+def cell():  # type: ignore[no-untyped-def]
+    """A sim server on an in-memory bus, a commander's bus beside it, the contact MP in force
+    and the pause armed on cci attempt 2, ζ = [0, 1]."""
+    network = InMemoryNetwork()
+    with InMemoryBus(network) as sim_bus, InMemoryBus(network) as bus:
+        server = SimServer(CellRunner(Cell(SCENE)), sim_bus, KEYS, realtime=False)
+        status: list[SimStatus] = []
+        bus.subscribe(KEYS.sim_status(), status.append, expect=SimStatus)
+        pos, quat = SCENE.design_frame("P1")
+        frame = FixtureFrame("P1", pos, quat)
+        params = SkillParams(half_span_m=SCENE.cable.span_m / 2, approach_m=SCENE.cable.approach_m)
+        cmd = {a: bus.publisher(KEYS.arm_command(a), drop=False) for a in ARMS}
+        for sp in set_points("contact", frame, params, commander=COMMANDER, mp_id=5):
+            cmd[sp.arm].put(sp)
+        for sp in set_points("pause", frame, params, commander=COMMANDER, mp_id=6):
+            cmd[sp.arm].put(armed(sp, "cci", 2, (0, 1)))
+        server._take_commands()
+        yield server, bus, cmd, frame, params, status
+        server.close()
+
+
+def mp_ids(server: SimServer) -> list[int]:
+    return [server.runner.controllers[a].mp_id for a in ARMS]
+
+
+def test_an_event_alone_fires_the_armed_reflex_of_both_arms(cell) -> None:  # type: ignore[no-untyped-def]
+    server, bus, _, _, _, _ = cell
+    assert mp_ids(server) == [5, 5]
+    bus.publisher(KEYS.estimator_events(), drop=False).put(contact_event(2, [0, 1]))
+
+    fired, _ = server._take_commands()
+
+    assert sorted(c.arm for c in fired) == ["left", "right"] and {c.mp_id for c in fired} == {6}
+    assert mp_ids(server) == [6, 6]
+
+
+def test_a_commanders_switch_in_the_same_tick_as_the_event_wins(cell) -> None:  # type: ignore[no-untyped-def]
+    server, bus, cmd, frame, params, _ = cell
+    bus.publisher(KEYS.estimator_events(), drop=False).put(contact_event(2, [0, 1]))
+    for sp in set_points("stretch", frame, params, commander=COMMANDER, mp_id=7):
+        if sp.arm == "left":
+            cmd["left"].put(sp)  # the left arm's MP ends on its own as the event comes
+
+    fired, _ = server._take_commands()
+
+    assert [c.arm for c in fired] == ["right"]  # the left reflex was replaced before any torque
+    assert mp_ids(server) == [7, 6]
+    assert server.reflexes.armed("left") is None and server.reflexes.armed("right") is None
