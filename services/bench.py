@@ -209,6 +209,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=MATCH_WINDOW_MS,
         help=f"an MP switch later than this after an event is not its reaction (default {MATCH_WINDOW_MS:g})",
     )
+    y.add_argument(
+        "--share-cpus",
+        action="store_true",
+        help="do not keep a CPU for the sim's loop alone (clipfix-launch --share-cpus)",
+    )
     y.add_argument("--json", action="store_true", help="print one JSON document")
     w = sub.add_parser("sweep", help="the route with every fixture at one unseen dz, for several dz")
     w.add_argument(

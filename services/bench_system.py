@@ -40,7 +40,10 @@ session subscribes to events, contexts, the sim's status and both arms' state
 (mp_id, wall_ns) per arm per new mp_id and a short ring of tick times for the
 detection latency. Runs cycle through the fixtures; each successful fixing
 gives about two reactions, and fixtures that need several iterations give
-more. All children are stopped when a run ends, on error and on Ctrl-C.
+more. All children are stopped when a run ends, on error and on Ctrl-C. As
+``clipfix-launch`` does, the bench keeps one CPU for the sim's loop thread
+alone and runs itself and every other process on the rest (``--share-cpus``:
+not).
 """
 
 from __future__ import annotations
@@ -62,7 +65,7 @@ import numpy as np
 from common.bus import BusConfig, Inbox, ZenohBus
 from common.keys import Keys
 from common.messages import SCHEMA_VERSION, ArmState, ContactEvent, MPContext, SimStatus
-from services.processes import Child, free_port, python_module, spawn, stop_all
+from services.processes import Child, free_port, keep_cpu_for_the_sim, python_module, spawn, stop_all
 
 CELL = "bench"
 ARMS = ("left", "right")
@@ -364,7 +367,13 @@ def _tail(children: Sequence[Child], lines: int = 15) -> str:
 
 
 def run_once(
-    fixture: str, seed: int, *, scene: str | None, timeout_s: float, window_ms: float = MATCH_WINDOW_MS
+    fixture: str,
+    seed: int,
+    *,
+    scene: str | None,
+    timeout_s: float,
+    window_ms: float = MATCH_WINDOW_MS,
+    sim_cpu: int | None = None,
 ) -> RunResult:
     """Fresh sim + estimator, one supervisor fixing at ``fixture``; the reactions heard."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -380,7 +389,13 @@ def run_once(
             spawn(
                 "sim",
                 python_module(
-                    "services.sim_server", "--listen", endpoint, "--start-fixture", fixture, *common
+                    "services.sim_server",
+                    "--listen",
+                    endpoint,
+                    "--start-fixture",
+                    fixture,
+                    *common,
+                    *([] if sim_cpu is None else ["--cpu", str(sim_cpu)]),
                 ),
                 echo=None,
             )
@@ -452,6 +467,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     fixtures = tuple(args.fixture or DEFAULT_FIXTURES)
     if args.runs < 1:
         raise SystemExit(f"clipfix-bench system: --runs must be >= 1, got {args.runs}")
+    # as clipfix-launch does: the sim's loop alone on one CPU, this process and the others on the rest
+    sim_cpu = None if args.share_cpus else keep_cpu_for_the_sim()
     # SIGTERM unwinds like Ctrl-C, so the children are stopped either way
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
@@ -462,6 +479,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 scene=args.scene,
                 timeout_s=args.run_timeout_s,
                 window_ms=args.match_window_ms,
+                sim_cpu=sim_cpu,
             )
             for i in range(args.runs)
         ]
@@ -494,6 +512,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "fixtures": list(fixtures),
         "per_run": [r.to_json() for r in results],
         "cpu_count": os.cpu_count(),
+        "sim_cpu": sim_cpu,
         "match_window_ms": args.match_window_ms,
         "target_ms": TARGET_REACTION_P99_MS,
         # a reaction slower than the window is left out of the statistics, so it fails the target here

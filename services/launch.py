@@ -38,7 +38,15 @@ from common.cli import LOG_LEVELS
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import SupervisorStatus
-from services.processes import STOP_TIMEOUT_S, Child, free_port, python_module, spawn, stop_all
+from services.processes import (
+    STOP_TIMEOUT_S,
+    Child,
+    free_port,
+    keep_cpu_for_the_sim,
+    python_module,
+    spawn,
+    stop_all,
+)
 from services.supervisor import format_table
 from sim.scene import load_scene
 
@@ -227,6 +235,8 @@ class Launcher:
             sim += ["--scene", a.scene]
         if a.fast:
             sim += ["--clock", "free"]
+        if a.sim_cpu is not None:
+            sim += ["--cpu", str(a.sim_cpu)]
         argv = {"sim": python_module("services.sim_server", *sim)}
         if not a.no_estimation:
             argv["estimator"] = python_module(
@@ -420,6 +430,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the sim, vision and supervisor (default: 0)")
     p.add_argument("--fast", action="store_true", help="free-running sim clock instead of real time")
     p.add_argument(
+        "--share-cpus",
+        action="store_true",
+        help="do not keep a CPU for the sim's 1 kHz loop alone (default: with two CPUs or more, the "
+        "last one is the loop's and every other process and thread runs on the rest)",
+    )
+    p.add_argument(
         "--no-estimation",
         action="store_true",
         help="baseline: the paper's prior skill, without the contact estimator",
@@ -455,6 +471,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_ARGS
     console = Console(sys.stderr)
     _configure_logging(args.log_level, console)
+    args.sim_cpu = None if args.share_cpus else keep_cpu_for_the_sim()
+    if args.sim_cpu is not None:
+        logger.info("CPU %d is the sim's alone; the other processes share the rest", args.sim_cpu)
     mode = "baseline (no estimation)" if args.no_estimation else "estimation"
     logger.info(
         "scene %s, seed %d, %s, clock %s, cell %s, endpoint %s",

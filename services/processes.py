@@ -26,6 +26,26 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def keep_cpu_for_the_sim() -> int | None:
+    """Confine this process (and the children it starts next) to all CPUs but one; return that one.
+
+    The sim takes the kept CPU for itself (``clipfix-sim --cpu``): its 1 kHz
+    loop and its own bus threads, which take the estimator's events in. The
+    estimator, the supervisor, the vision stub and this process share the
+    rest. On two cores this is what holds the loop's tick: measured with
+    ``clipfix-bench system``. The last allowed CPU is kept. None (and nothing
+    changed) with fewer than two CPUs or where Linux affinity is not available.
+    """
+    try:
+        allowed = sorted(os.sched_getaffinity(0))
+        if len(allowed) < 2:
+            return None
+        os.sched_setaffinity(0, allowed[:-1])
+    except (AttributeError, OSError):
+        return None
+    return allowed[-1]
+
+
 def python_module(module: str, *args: str) -> list[str]:
     """argv running ``python -m module args...`` with this interpreter."""
     return [sys.executable, "-m", module, *args]

@@ -535,9 +535,26 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"SCHED_FIFO priority of the 1 kHz loop, 0 for none (default {RT_PRIORITY}; "
         "refused without privileges, then the loop runs at normal priority)",
     )
+    p.add_argument(
+        "--cpu",
+        type=int,
+        default=None,
+        help="run this process (its 1 kHz loop and its bus threads) on this CPU alone (default: "
+        "any; clipfix-launch keeps one CPU free of everything else and gives it here)",
+    )
     add_log_level(p)
     add_bus_arguments(p, default_listen=(DEFAULT_ENDPOINT,), default_connect=())
     return p
+
+
+def run_on_cpu(cpu: int) -> None:
+    """Confine this process, and every thread it starts from now on, to ``cpu``; a refusal is logged."""
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except (AttributeError, OSError) as exc:
+        logger.warning("could not run on CPU %d (%s); running on any", cpu, exc)
+        return
+    logger.info("running on CPU %d", cpu)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -552,6 +569,9 @@ def main(argv: list[str] | None = None) -> int:
         truth_hz = 0.0 if args.no_truth else args.truth_hz
         for name, hz in (("truth_hz", truth_hz), ("shape_hz", args.shape_hz)):
             every_ticks(name, hz, scene.control_period_s)  # refuse a bad rate before starting
+        cpus = os.cpu_count() or 1
+        if args.cpu is not None and not 0 <= args.cpu < cpus:
+            raise ConfigError("cpu", args.cpu, f"must be a CPU of this machine, 0 to {cpus - 1}")
     except ClipFixError as exc:
         return refuse("clipfix-sim", exc)
     logger.info("scene %s: %s", scene.name, scene)
@@ -563,6 +583,8 @@ def main(argv: list[str] | None = None) -> int:
         truth_hz,
         args.shape_hz,
     )
+    if args.cpu is not None:
+        run_on_cpu(args.cpu)  # before the bus: its threads start here and stay on it
     cell = Cell(scene, seed=args.seed)
     runner = CellRunner(cell)
     with Shutdown() as shutdown, ZenohBus(config) as bus:
