@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 
 EXIT_BAD_INPUT = 2  # a wrong option value or a missing file: nothing was started
@@ -22,6 +23,10 @@ LOG_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
 
 
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+# How much a process off the 1 kHz path (the supervisor, the vision stub)
+# lowers its own priority: when it wakes with the sim and the estimator on a
+# two-core machine, the 1 kHz loops get the core first.
+BACKGROUND_NICE = 5
 
 
 def add_log_level(parser: argparse.ArgumentParser) -> None:
@@ -38,3 +43,11 @@ def refuse(prog: str, exc: Exception) -> int:
     """Say on stderr why ``prog`` will not start; returns the exit status for it."""
     print(f"{prog}: {exc}", file=sys.stderr)
     return EXIT_BAD_INPUT
+
+
+def run_in_background(increment: int = BACKGROUND_NICE) -> None:
+    """Lower this process's CPU priority by ``increment`` (``nice``); a refusal is logged, not fatal."""
+    try:
+        os.nice(increment)
+    except (OSError, AttributeError) as exc:  # AttributeError: no os.nice on this OS
+        logging.getLogger("clipfix").warning("could not lower the priority by %d: %s", increment, exc)

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from common.bus import BusConfig, Inbox, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import add_log_level, refuse, start_logging
+from common.cli import add_log_level, refuse, run_in_background, start_logging
 from common.errors import ClipFixError
 from common.frames import insertion_axis, quat_to_mat
 from common.keys import Keys
@@ -864,6 +864,7 @@ def main(argv: list[str] | None = None) -> int:
         config = BusConfig.from_args(args)
         if args.cmd != "run":
             return _query(args, keys, config)
+        run_in_background()  # off the 1 kHz path: the sim's reflexes react, not this loop
         scene = load_scene(args.scene)
         if args.fixture is not None:
             scene.fixture(args.fixture)

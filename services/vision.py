@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from common.bus import Bus, BusConfig, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import add_log_level, refuse, start_logging
+from common.cli import add_log_level, refuse, run_in_background, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import CableShape
@@ -157,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError("seed", args.seed, "must be >= 0")
     except ClipFixError as exc:
         return refuse("clipfix-vision", exc)
+    run_in_background()  # 30 Hz: it yields to the 1 kHz loops
     logger.info("config %s, seed %d", config, args.seed)
     logger.info("bus %s, cell %s", bus_config, args.cell)
     with Shutdown() as shutdown, ZenohBus(bus_config) as bus:
