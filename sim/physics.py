@@ -304,9 +304,14 @@ class Cell:
         for a in (none, zero):
             a.setflags(write=False)  # shared by every tick without a cable-clip contact
         self._no_contacts = ClipContacts(none, none, none, zero, zero)
+        # Plain-Python copies for clip_contacts, whose few contacts a tick cost more as numpy calls.
+        self._geom_clip_list = self.geom_clip.tolist()
+        self._geom_part_list = self.geom_part.tolist()
+        self._contact_force = np.zeros(6)  # mj_contactForce's output, reused
         frames = [self.frames[n] for n in self.clip_names]
         r = self.scene.cable.cable.radius_m
         self._clip_rot = np.array([f.rot for f in frames])  # (clips, 3, 3)
+        self._clip_y_list = self._clip_rot[:, :, 1].tolist()  # each clip's insertion axis, world
         self._clip_origin_local = np.array([f.rot.T @ f.pos_m for f in frames])
         self._clip_rot_cols = np.hstack([f.rot for f in frames])  # (3, clips * 3)
         self._clip_origin_flat = self._clip_origin_local.reshape(-1)
@@ -599,41 +604,54 @@ class Cell:
         return self.clip_contacts().with_pocket(self.in_pocket())
 
     def clip_contacts(self) -> ClipContacts:
-        """Per clip, this step's cable contacts and their force (see ``ClipTruth``)."""
+        """Per clip, this step's cable contacts and their force (see ``ClipTruth``).
+
+        Taken every tick for the truth window, and a tick has a handful of
+        contacts: plain Python over them costs a third of numpy calls.
+        """
         m, d = self.model, self.data
         ncon = d.ncon
         if not ncon:
             return self._no_contacts
-        geoms = d.contact.geom[:ncon]
-        flex = d.contact.flex[:ncon]
-        # Cable-clip contacts: one side a clip geom, the other the cable flex.
-        clip0 = np.where(geoms[:, 0] >= 0, self.geom_clip[geoms[:, 0]], -1)
-        clip1 = np.where(geoms[:, 1] >= 0, self.geom_clip[geoms[:, 1]], -1)
-        hits = np.nonzero(((clip0 >= 0) & (flex[:, 1] >= 0)) | ((clip1 >= 0) & (flex[:, 0] >= 0)))[0]
-        if not hits.size:
-            return self._no_contacts
+        con = d.contact
+        clip_of, part_of = self._geom_clip_list, self._geom_part_list
         n = len(self.clip_names)
-        side0 = clip0[hits] >= 0  # else the clip is the second geom
-        g = np.where(side0, geoms[hits, 0], geoms[hits, 1])
-        ci = self.geom_clip[g]
-        part = self.geom_part[g]
-        local = np.empty((len(hits), 6))
-        for row, k in enumerate(hits.tolist()):
-            mujoco.mj_contactForce(m, d, k, local[row])
-        # To the world (frame rows are the contact axes); the contact force acts
-        # on the second object along +normal, so a clip first takes it as is.
-        fw = np.einsum("kji,kj->ki", d.contact.frame[hits].reshape(-1, 3, 3), local[:, :3])
-        fw[~side0] *= -1.0
-        force = np.zeros((n, 3))
-        np.add.at(force, ci, fw)
-        touch = np.zeros(n, bool)
-        base = np.zeros(n, bool)
-        rear = np.zeros(n, bool)
-        touch[ci[part == PART_OPENING]] = True
-        base[ci[part == PART_BASE]] = True
-        rear[ci[part == PART_REAR]] = True
-        resist = -np.einsum("ck,ck->c", force, self._clip_rot[:, :, 1])
-        return ClipContacts(touch, base, rear, np.linalg.norm(force, axis=1), resist)
+        touch, base, rear = [False] * n, [False] * n, [False] * n
+        force = [[0.0, 0.0, 0.0] for _ in range(n)]
+        f6 = self._contact_force
+        frames = None
+        pairs = zip(con.geom[:ncon].tolist(), con.flex[:ncon].tolist(), strict=True)
+        for k, ((g0, g1), (x0, x1)) in enumerate(pairs):
+            # Cable-clip contacts: one side a clip geom, the other the cable flex.
+            if g0 >= 0 and clip_of[g0] >= 0 and x1 >= 0:
+                g, sign = g0, 1.0  # the contact force acts on the second object along +normal
+            elif g1 >= 0 and clip_of[g1] >= 0 and x0 >= 0:
+                g, sign = g1, -1.0
+            else:
+                continue
+            mujoco.mj_contactForce(m, d, k, f6)
+            if frames is None:
+                frames = con.frame[:ncon].tolist()
+            r = frames[k]  # rows: normal, tangent 1, tangent 2 (world)
+            fn, ft1, ft2 = f6[0] * sign, f6[1] * sign, f6[2] * sign
+            acc = force[clip_of[g]]
+            acc[0] += fn * r[0] + ft1 * r[3] + ft2 * r[6]
+            acc[1] += fn * r[1] + ft1 * r[4] + ft2 * r[7]
+            acc[2] += fn * r[2] + ft1 * r[5] + ft2 * r[8]
+            part = part_of[g]
+            (rear if part == PART_REAR else base if part == PART_BASE else touch)[clip_of[g]] = True
+        if frames is None:
+            return self._no_contacts
+        resist = [
+            -(f[0] * y[0] + f[1] * y[1] + f[2] * y[2]) for f, y in zip(force, self._clip_y_list, strict=True)
+        ]
+        return ClipContacts(
+            np.array(touch),
+            np.array(base),
+            np.array(rear),
+            np.array([math.hypot(*f) for f in force]),
+            np.array(resist),
+        )
 
     def in_pocket(self) -> np.ndarray:
         """Per clip, whether the cable's centre line is inside its pocket now (bool)."""
