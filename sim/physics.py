@@ -122,7 +122,9 @@ class ClipContacts(NamedTuple):
 class ArmKinematics(NamedTuple):
     """One arm's state after a step, computed once and shared by its users.
 
-    A NamedTuple rather than a dataclass: it is built twice per 1 kHz tick.
+    The same fields with a first axis over the arms are every arm's at once
+    (``Cell.kinematics_all``). A NamedTuple rather than a dataclass: three are
+    built per 1 kHz tick.
     """
 
     q: np.ndarray  # (7,) [rad]
