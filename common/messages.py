@@ -253,6 +253,7 @@ class Message:
     _CONVERTERS: ClassVar[tuple[tuple[str, _Converter], ...]]
     _FIELDS: ClassVar[tuple[tuple[str, bool], ...]]  # (name, is_array) in order
     _NAMES: ClassVar[frozenset[str]]
+    _FLAT: ClassVar[tuple[tuple[str, int], ...]]  # the fixed-length 1-D float arrays: (name, length)
 
     stamp_ns: int  # every kind: source time [ns]
     seq: int  # every kind: per-sender sequence number
@@ -371,6 +372,14 @@ def message(kind: str) -> Callable[[type[M]], type[M]]:
         dc._CONVERTERS = tuple(converters)
         dc._FIELDS = tuple((f.name, isinstance(f.metadata.get(_SPEC), _ArraySpec)) for f in fields)
         dc._NAMES = frozenset(f.name for f in fields)
+        dc._FLAT = tuple(
+            (f.name, spec.shape[0])
+            for f in fields
+            if isinstance(spec := f.metadata.get(_SPEC), _ArraySpec)
+            and spec.dtype is float
+            and len(spec.shape) == 1
+            and spec.shape[0] != -1
+        )
         _KINDS[kind] = dc
         return dc
 
@@ -464,7 +473,49 @@ def decode(data: bytes, expect: type[Message] | None = None) -> Message:
                 raise MessageError(kind, name, "missing field")
         extra = sorted(str(k) for k in wire if k not in cls._NAMES)
         raise MessageError(kind, extra[0], "unknown field")
-    return cls(**wire)
+    msg = object.__new__(cls)
+    flat = _flat_floats(cls, wire, msg)
+    name = ""
+    try:
+        for name, convert in cls._CONVERTERS:
+            if name not in flat:
+                object.__setattr__(msg, name, convert(wire[name]))
+    except _Bad as bad:
+        raise MessageError(kind, name, bad.reason) from None
+    msg.check()
+    return msg
+
+
+def _flat_floats(cls: type[Message], wire: dict[str, Any], msg: Message) -> frozenset[str]:
+    """Set ``cls``'s fixed-length 1-D float arrays on ``msg`` as views of one array; their names.
+
+    The common case of a 1 kHz message (an ``ArmState`` has seven): when every
+    such list on the wire has its length and holds only floats, and their sum
+    is finite, one array, one sum and one freeze serve them all, which is what
+    seven converters would have made. Anything else (an int, a bool, a wrong
+    length, a NaN) leaves them all to the converters, which say what is wrong.
+    """
+    fields = cls._FLAT
+    if len(fields) < 2:
+        return frozenset()
+    joined: list[Any] = []
+    for name, n in fields:
+        value = wire[name]
+        if type(value) is not list or len(value) != n:
+            return frozenset()
+        joined += value
+    for x in joined:
+        if type(x) is not float:
+            return frozenset()
+    if not math.isfinite(sum(joined)):
+        return frozenset()
+    a = np.array(joined)
+    a.setflags(write=False)
+    i = 0
+    for name, n in fields:
+        object.__setattr__(msg, name, a[i : i + n])  # frozen: only here
+        i += n
+    return frozenset(name for name, _ in fields)
 
 
 # --------------------------------------------------------------------------- kinds

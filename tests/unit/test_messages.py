@@ -319,6 +319,8 @@ BAD_ARM_STATE_VALUES = [
     ("q_rad", [[0.0] * 7], r"arm_state\.q_rad: expected shape \(7,\), got \(1, 7\)"),
     ("q_rad", 0.0, r"arm_state\.q_rad: expected an array of shape \(7,\), got float"),
     ("q_rad", ["a"] * 7, r"arm_state\.q_rad: expected numbers"),
+    ("q_rad", [True] * 7, r"arm_state\.q_rad: expected numbers, got elements of dtype bool"),
+    ("tau_J_Nm", [0.0] * 8, r"arm_state\.tau_J_Nm: expected shape \(7,\), got \(8,\)"),
     ("q_rad", [[0.0], [0.0, 1.0]], r"arm_state\.q_rad: expected a rectangular array"),
     ("O_F_ext_hat_K", [0.0, 0.0, float("nan"), 0, 0, 0], r"arm_state\.O_F_ext_hat_K: non-finite"),
     ("O_T_EE", [float("inf")] + [0.0] * 15, r"arm_state\.O_T_EE: non-finite value inf at index"),
@@ -413,6 +415,27 @@ def test_huge_but_finite_values_are_accepted() -> None:
     truth = dataclasses.replace(make_clip_truth(np.random.default_rng(SEED)), force_n=force)
 
     np.testing.assert_array_equal(truth.force_n, force)
+
+
+def test_huge_but_finite_values_on_the_wire_are_accepted() -> None:
+    wire = arm_state_wire()
+    wire["O_F_ext_hat_K"] = [1e308, 1e308, 0.0, 0.0, 0.0, 0.0]  # the arrays' sum overflows
+
+    msg = decode(pack(wire))
+
+    assert isinstance(msg, ArmState)
+    np.testing.assert_array_equal(msg.O_F_ext_hat_K, wire["O_F_ext_hat_K"])
+
+
+def test_ints_in_a_float_array_on_the_wire_are_floats_after_decoding() -> None:
+    wire = arm_state_wire()
+    wire["q_rad"] = [0, 1, 2, 3, 4, 5, 6]
+
+    msg = decode(pack(wire))
+
+    assert isinstance(msg, ArmState) and msg.q_rad.dtype == np.float64
+    np.testing.assert_array_equal(msg.q_rad, np.arange(7.0))
+    assert not msg.q_rad.flags.writeable and not msg.dq_rad_s.flags.writeable
 
 
 def test_messages_are_frozen() -> None:
