@@ -189,7 +189,13 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--trials", type=int, default=3, help="trials per setting (the paper: 10)")
     t.add_argument("--json", action="store_true", help="print one JSON document")
     y = sub.add_parser("system", help="contact event -> MP switch applied in the sim, real processes")
-    y.add_argument("--runs", type=int, default=5, help="fresh cells, one clip fixing each (default 5)")
+    y.add_argument(
+        "--runs",
+        type=int,
+        default=24,
+        help="fresh cells, one clip fixing each (default 24: about 60 reactions, ~5 min, so that "
+        "the p99 is not simply the largest of a dozen)",
+    )
     y.add_argument(
         "--fixture",
         action="append",
