@@ -103,6 +103,8 @@ class Prepared:
     flipped_rot: np.ndarray  # (3, 3) the same grasp turned half a turn about z
     velocity_world: np.ndarray | None  # (3,) [m/s], None: a fixed target
     force_obj: np.ndarray  # (3,) constant feed-forward, object frame [N]
+    force_world: np.ndarray  # (3,) the same in the world [N]
+    profile_world: np.ndarray  # (3,) the profile's axis in the world
 
 
 def prepare(cmd: MPCommand, base_pos_m: np.ndarray) -> tuple[Prepared | None, list[Rejection]]:
@@ -121,14 +123,28 @@ def prepare(cmd: MPCommand, base_pos_m: np.ndarray) -> tuple[Prepared | None, li
         cmd.rot_stiffness_nm_rad,
         float(cmd.damping_ratio),
     )
+    force_obj = np.array(cmd.force_n, dtype=float)
     ready = Prepared(
         cmd=cmd,
         setpoint=sp,
         flipped_rot=sp.rot @ _FLIP_Z,
         velocity_world=v if np.any(v) else None,
-        force_obj=np.array(cmd.force_n, dtype=float),
+        force_obj=force_obj,
+        force_world=frame_rot @ force_obj,
+        profile_world=frame_rot[:, cmd.profile_axis].copy(),
     )
-    for a in (sp.pos_m, sp.rot, sp.frame6, sp.stiffness6, sp.damping6, ready.flipped_rot, v, ready.force_obj):
+    for a in (
+        sp.pos_m,
+        sp.rot,
+        sp.frame6,
+        sp.stiffness6,
+        sp.damping6,
+        ready.flipped_rot,
+        v,
+        force_obj,
+        ready.force_world,
+        ready.profile_world,
+    ):
         a.setflags(write=False)
     return ready, []
 
@@ -197,6 +213,8 @@ class ArmController:
             target_rot = ready.flipped_rot
         self.cmd = cmd
         self._force_obj = ready.force_obj
+        self._force_world = ready.force_world
+        self._profile_world = ready.profile_world
         self._velocity_world = ready.velocity_world
         self.mp_id = cmd.mp_id
         self.commander = cmd.commander
@@ -214,8 +232,6 @@ class ArmController:
             stiffness_world=sp.stiffness_world,
             damping_world=sp.damping_world,
         )
-        self._force_world = sp.frame_rot @ ready.force_obj
-        self._profile_world = sp.frame_rot[:, cmd.profile_axis].copy()
 
     # ------------------------------------------------------------------ ticks
     def feedforward_obj(self, now_s: float) -> np.ndarray:
@@ -225,10 +241,15 @@ class ArmController:
             return np.zeros(3)
         f = self._force_obj.copy()
         if cmd.profile_f_max_n:
-            f[cmd.profile_axis] += cmd.profile_f_max_n * profile_fraction(
-                cmd.profile, now_s - self._t0, cmd.profile_t_rise_s
-            )
+            f[cmd.profile_axis] += self._profile_n(now_s)
         return f
+
+    def _profile_n(self, now_s: float) -> float:
+        """The profile's force at ``now_s`` [N], along its axis (0 without a command or profile)."""
+        cmd = self.cmd
+        if cmd is None or not cmd.profile_f_max_n:
+            return 0.0
+        return cmd.profile_f_max_n * profile_fraction(cmd.profile, now_s - self._t0, cmd.profile_t_rise_s)
 
     def torques(self, now_s: float, dt_s: float, kin: ArmKinematics) -> np.ndarray:
         """Joint torques (7,) for this tick; also updates ``ff_wrench_world``."""
@@ -243,12 +264,10 @@ class ArmController:
             lead = nxt - pos_m
             if float(lead @ lead) <= MAX_TARGET_LEAD_M**2 or float(lead @ step) < 0.0:
                 self._target = nxt
-        # feedforward_obj(now_s) in the world, from the parts rotated at the switch
+        # feedforward_obj(now_s) in the world, from the parts prepare() rotated
         f_world = self._force_world
-        cmd = self.cmd
-        if cmd is not None and cmd.profile_f_max_n:
-            frac = profile_fraction(cmd.profile, now_s - self._t0, cmd.profile_t_rise_s)
-            f_world = f_world + self._profile_world * (cmd.profile_f_max_n * frac)
+        if profile_n := self._profile_n(now_s):
+            f_world = f_world + self._profile_world * profile_n
         # Updated in place: no allocation per tick.
         sp.pos_m[:] = self._target
         sp.force_world_n[:] = f_world
