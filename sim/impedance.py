@@ -38,10 +38,9 @@ class ImpedanceSetpoint:
     pos_m: np.ndarray  # (3,) target position, world
     rot: np.ndarray  # (3, 3) target orientation, world
     frame6: np.ndarray  # (6, 6) blockdiag(R, R): object frame axes, world
-    stiffness6: np.ndarray  # (6,) [N/m, Nm/rad] per object axis
-    damping6: np.ndarray  # (6,) [Ns/m, Nms/rad] per object axis
     force_world_n: np.ndarray  # (3,) feed-forward force this tick, world
-    # The gains turned into world coordinates, G diag(k) G^T: one product a tick
+    # Stiffness [N/m, Nm/rad] and damping [Ns/m, Nms/rad], diagonal per object
+    # axis, turned into world coordinates, G diag(k) G^T: one product a tick
     # instead of the four that rotate into the object frame and back.
     stiffness_world: np.ndarray  # (6, 6)
     damping_world: np.ndarray  # (6, 6)
@@ -72,8 +71,6 @@ class ImpedanceSetpoint:
             pos_m=np.asarray(pos_m, dtype=float).copy(),
             rot=np.asarray(rot, dtype=float).copy(),
             frame6=frame6,
-            stiffness6=stiffness6,
-            damping6=damping6,
             force_world_n=np.zeros(3),
             stiffness_world=(frame6 * stiffness6) @ frame6.T,
             damping_world=(frame6 * damping6) @ frame6.T,
