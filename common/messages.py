@@ -254,6 +254,7 @@ class Message:
     _FIELDS: ClassVar[tuple[tuple[str, bool], ...]]  # (name, is_array) in order
     _NAMES: ClassVar[frozenset[str]]
     _FLAT: ClassVar[tuple[tuple[str, int], ...]]  # the fixed-length 1-D float arrays: (name, length)
+    _FLAT_NAMES: ClassVar[frozenset[str]]  # their names
 
     stamp_ns: int  # every kind: source time [ns]
     seq: int  # every kind: per-sender sequence number
@@ -380,6 +381,7 @@ def message(kind: str) -> Callable[[type[M]], type[M]]:
             and len(spec.shape) == 1
             and spec.shape[0] != -1
         )
+        dc._FLAT_NAMES = frozenset(name for name, _ in dc._FLAT)
         _KINDS[kind] = dc
         return dc
 
@@ -515,7 +517,7 @@ def _flat_floats(cls: type[Message], wire: dict[str, Any], msg: Message) -> froz
     for name, n in fields:
         object.__setattr__(msg, name, a[i : i + n])  # frozen: only here
         i += n
-    return frozenset(name for name, _ in fields)
+    return cls._FLAT_NAMES
 
 
 # --------------------------------------------------------------------------- kinds
