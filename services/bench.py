@@ -218,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument(
         "--share-cpus",
         action="store_true",
-        help="do not keep a CPU for the sim's loop alone (clipfix-launch --share-cpus)",
+        help="do not keep a CPU for the sim alone (clipfix-launch --share-cpus)",
     )
     y.add_argument("--json", action="store_true", help="print one JSON document")
     w = sub.add_parser("sweep", help="the route with every fixture at one unseen dz, for several dz")

@@ -41,9 +41,9 @@ session subscribes to events, contexts, the sim's status and both arms' state
 detection latency. Runs cycle through the fixtures; each successful fixing
 gives about two reactions, and fixtures that need several iterations give
 more. All children are stopped when a run ends, on error and on Ctrl-C. As
-``clipfix-launch`` does, the bench keeps one CPU for the sim's loop thread
-alone and runs itself and every other process on the rest (``--share-cpus``:
-not).
+``clipfix-launch`` does, the bench keeps one CPU for the sim alone (its loop
+and its bus threads) and runs itself and every other process on the rest
+(``--share-cpus``: not).
 """
 
 from __future__ import annotations
@@ -136,6 +136,7 @@ class Unmatched:
 
 
 FirstStates = dict[int, dict[str, tuple[int, int]]]  # mp_id -> arm -> (wall_ns, stamp_ns)
+Applied = dict[int, dict[str, int]]  # mp_id -> arm -> SimStatus.wall_ns of the sim's "reflex" report
 StateFields = tuple[str, int, int, int]  # what the bench reads of an ArmState: arm, mp_id, stamp_ns, wall_ns
 
 
@@ -156,9 +157,6 @@ def state_fields(data: bytes) -> StateFields | None:
     if type(arm) is str and type(mp_id) is int and type(stamp_ns) is int and type(wall_ns) is int:
         return arm, mp_id, stamp_ns, wall_ns
     return None
-
-
-Applied = dict[int, dict[str, int]]  # mp_id -> arm -> SimStatus.wall_ns of the sim's "reflex" report
 
 
 @dataclass
@@ -467,7 +465,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     fixtures = tuple(args.fixture or DEFAULT_FIXTURES)
     if args.runs < 1:
         raise SystemExit(f"clipfix-bench system: --runs must be >= 1, got {args.runs}")
-    # as clipfix-launch does: the sim's loop alone on one CPU, this process and the others on the rest
+    # as clipfix-launch does: the sim alone on one CPU, this process and the others on the rest
     sim_cpu = None if args.share_cpus else keep_cpu_for_the_sim()
     # SIGTERM unwinds like Ctrl-C, so the children are stopped either way
     previous = signal.signal(signal.SIGTERM, _raise_interrupt)

@@ -432,8 +432,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--share-cpus",
         action="store_true",
-        help="do not keep a CPU for the sim's 1 kHz loop alone (default: with two CPUs or more, the "
-        "last one is the loop's and every other process and thread runs on the rest)",
+        help="do not keep a CPU for the sim alone (default: with two CPUs or more, the last one is "
+        "the sim's, its 1 kHz loop's and its bus threads', and every other process runs on the rest)",
     )
     p.add_argument(
         "--no-estimation",
