@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.bus import DEFAULT_ENDPOINT, Bus, BusConfig, Shutdown, ZenohBus, add_bus_arguments
+from common.bus import DEFAULT_ENDPOINT, Bus, BusConfig, SenderThreads, Shutdown, ZenohBus, add_bus_arguments
 from common.cli import add_log_level, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
@@ -78,6 +78,7 @@ SHAPE_HZ = 60.0
 # costs the sim's loop tens of microseconds of CPU.
 TRUTH_HZ = 100.0
 RATE_HZ_MAX = 1000.0
+_sched_yield = getattr(os, "sched_yield", lambda: None)  # Linux; elsewhere the senders are not deferred
 
 
 def every_ticks(name: str, hz: float, control_period_s: float) -> int:
@@ -216,6 +217,8 @@ class SimServer:
         self._late = 0
         self._wall0 = 0.0
         self.hold_latency_s: list[float] = []
+        # The bus's sender threads write when the loop sleeps, not inside its tick.
+        self._senders = SenderThreads()
         self._watch = bus.watch_alive(keys.alive_role(COMMANDER_ROLE), self._on_commander)
 
     # ------------------------------------------------------------ liveliness
@@ -428,6 +431,7 @@ class SimServer:
             for what in make_realtime(self.rt_priority):
                 logger.warning("real-time setup: could not set %s; running without it", what)
         self.status("info", "started", f"{'real-time' if self.realtime else 'free-running'} clock")
+        self._defer_senders()
         self._wall0 = time.perf_counter()
         next_t = self._wall0
         last_start = self._wall0
@@ -460,15 +464,24 @@ class SimServer:
                 # Cheap on purpose: percentiles over the window would cost a tick.
                 rtf = self.runner.time_s / max(done - self._wall0, 1e-9)
                 self.status("info", "stats", f"ticks={self._n} rtf={rtf:.2f} late={self._late}")
+                self._defer_senders()  # zenoh starts them with its first link
                 last_status = done
             if self.realtime:
                 next_t += period
                 delay = next_t - time.perf_counter()
                 if delay > 0:
                     time.sleep(delay)
-                elif -delay > REANCHOR_AFTER_S:
+                    continue
+                if -delay > REANCHOR_AFTER_S:
                     next_t = time.perf_counter()
+            # No sleep this tick (late, or free-running): the deferred senders
+            # write the tick's messages now, not when the scheduler next looks.
+            _sched_yield()
         return self.stats()
+
+    def _defer_senders(self) -> None:
+        if n := self._senders.update():
+            logger.info("%d bus sender thread(s) now write when the loop sleeps (SCHED_BATCH)", n)
 
     def stats(self) -> TickStats:
         n = min(self._n, STATS_WINDOW_TICKS)
