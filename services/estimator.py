@@ -12,7 +12,6 @@ health counters. Bad input is counted and skipped; the loop never stops on it.
 from __future__ import annotations
 
 import argparse
-import gc
 import logging
 import os
 import sys
@@ -23,7 +22,7 @@ from collections import deque
 import numpy as np
 
 from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import add_log_level, refuse, start_logging
+from common.cli import add_log_level, freeze_gc, refuse, start_logging
 from common.errors import ClipFixError
 from common.keys import Keys
 from common.messages import (
@@ -255,8 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     logger.info("bus %s, cell %s", bus_config, args.cell)
     with Shutdown() as shutdown, ZenohBus(bus_config) as bus:
         node = EstimatorNode(bus, keys, config, rt_priority=args.rt_priority)
-        gc.collect()
-        gc.freeze()
+        freeze_gc()
         bus.declare_alive(keys.alive(ROLE, ROLE))
         try:
             while not shutdown.wait(STATUS_PERIOD_S):

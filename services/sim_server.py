@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import ctypes
-import gc
 import logging
 import os
 import sys
@@ -29,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.bus import DEFAULT_ENDPOINT, Bus, BusConfig, SenderThreads, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import add_log_level, refuse, start_logging
+from common.cli import add_log_level, freeze_gc, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import (
@@ -109,9 +108,7 @@ def make_realtime(priority: int) -> list[str]:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         except (OSError, AttributeError) as exc:
             failed.append(f"SCHED_FIFO priority {priority} ({exc})")
-    gc.collect()
-    gc.freeze()
-    gc.set_threshold(50_000, 50, 100)
+    freeze_gc()
     return failed
 
 
