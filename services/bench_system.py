@@ -393,7 +393,7 @@ def run_once(
                     "--start-fixture",
                     fixture,
                     *common,
-                    *([] if sim_cpu is None else ["--cpu", str(sim_cpu)]),
+                    *([] if sim_cpu is None else ["--cpu", str(sim_cpu), "--pacing", "spin"]),
                 ),
                 echo=None,
             )

@@ -235,8 +235,8 @@ class Launcher:
             sim += ["--scene", a.scene]
         if a.fast:
             sim += ["--clock", "free"]
-        if a.sim_cpu is not None:
-            sim += ["--cpu", str(a.sim_cpu)]
+        if a.sim_cpu is not None:  # its own CPU: it may spin on it between ticks
+            sim += ["--cpu", str(a.sim_cpu), "--pacing", "spin"]
         argv = {"sim": python_module("services.sim_server", *sim)}
         if not a.no_estimation:
             argv["estimator"] = python_module(

@@ -77,6 +77,13 @@ SHAPE_HZ = 60.0
 # costs the sim's loop tens of microseconds of CPU.
 TRUTH_HZ = 100.0
 RATE_HZ_MAX = 1000.0
+# How the real-time loop waits for its next tick. "sleep" hands the CPU to the
+# OS. "spin" polls the clock, yielding to the bus's threads between polls: on
+# this 2-core VM a loop that wakes from a sleep runs its tick 1.5-2x slower
+# than one that never left the CPU (tick work p50 0.72/0.75/0.44 ms sleeping,
+# 0.46/0.36/0.35 ms spinning, with the estimator and a reader). It takes the
+# whole CPU, so only for a sim with a CPU of its own (``--cpu``).
+PACINGS = ("sleep", "spin")
 _sched_yield = getattr(os, "sched_yield", lambda: None)  # Linux; elsewhere the senders are not deferred
 
 
@@ -152,9 +159,11 @@ class SimServer:
             window of the ticks since the last (``ClipContacts.then``); 0: not published.
         rt_priority: SCHED_FIFO priority of the loop, 0 for none.
         shape_hz: rate of the true cable shape in sim time [Hz]; 0: not published.
+        pacing: how the real-time loop waits between ticks, one of ``PACINGS``.
 
     Raises:
-        ConfigError: ``truth_hz`` or ``shape_hz`` is out of range (see :func:`every_ticks`).
+        ConfigError: ``truth_hz`` or ``shape_hz`` is out of range (see :func:`every_ticks`),
+            or ``pacing`` is not one of ``PACINGS``.
     """
 
     def __init__(
@@ -167,7 +176,11 @@ class SimServer:
         truth_hz: float = TRUTH_HZ,
         rt_priority: int = 0,
         shape_hz: float = SHAPE_HZ,
+        pacing: str = "sleep",
     ) -> None:
+        if pacing not in PACINGS:
+            raise ConfigError("pacing", pacing, f"must be one of {', '.join(PACINGS)}")
+        self.spin = pacing == "spin"
         period = runner.cell.scene.control_period_s
         self._truth_every = every_ticks("truth_hz", truth_hz, period)
         self._shape_every = every_ticks("shape_hz", shape_hz, period)
@@ -427,7 +440,8 @@ class SimServer:
         if self.realtime:
             for what in make_realtime(self.rt_priority):
                 logger.warning("real-time setup: could not set %s; running without it", what)
-        self.status("info", "started", f"{'real-time' if self.realtime else 'free-running'} clock")
+        clock = "free-running" if not self.realtime else "real-time, spinning" if self.spin else "real-time"
+        self.status("info", "started", f"{clock} clock")
         self._defer_senders()
         self._wall0 = time.perf_counter()
         next_t = self._wall0
@@ -467,7 +481,11 @@ class SimServer:
                 next_t += period
                 delay = next_t - time.perf_counter()
                 if delay > 0:
-                    time.sleep(delay)
+                    if self.spin:
+                        while time.perf_counter() < next_t:
+                            _sched_yield()
+                    else:
+                        time.sleep(delay)
                     continue
                 if -delay > REANCHOR_AFTER_S:
                     next_t = time.perf_counter()
@@ -552,6 +570,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="run this process (its 1 kHz loop and its bus threads) on this CPU alone (default: "
         "any; clipfix-launch keeps one CPU free of everything else and gives it here)",
     )
+    p.add_argument(
+        "--pacing",
+        choices=PACINGS,
+        default="sleep",
+        help="how the real-time loop waits for its next tick: sleep (default), or spin on the "
+        "clock, yielding to the bus threads, which is faster on a VM but takes the whole CPU: "
+        "use it with --cpu (clipfix-launch does)",
+    )
     add_log_level(p)
     add_bus_arguments(p, default_listen=(DEFAULT_ENDPOINT,), default_connect=())
     return p
@@ -606,6 +632,7 @@ def main(argv: list[str] | None = None) -> int:
             truth_hz=truth_hz,
             rt_priority=args.rt_priority,
             shape_hz=args.shape_hz,
+            pacing=args.pacing,
         )
         bus.declare_alive(keys.alive(SIM_ROLE, "sim"))
         try:
