@@ -243,15 +243,28 @@ class Bus(Protocol):
         ...
 
     @overload
-    def subscribe(self, key: str, callback: Callable[[Message], None]) -> Declared: ...
-    @overload
-    def subscribe(self, key: str, callback: Callable[[M], None], *, expect: type[M]) -> Declared: ...
     def subscribe(
-        self, key: str, callback: Callable[[Any], None], *, expect: type[Message] | None = None
+        self, key: str, callback: Callable[[Message], None], *, inline: bool = False
+    ) -> Declared: ...
+    @overload
+    def subscribe(
+        self, key: str, callback: Callable[[M], None], *, expect: type[M], inline: bool = False
+    ) -> Declared: ...
+    def subscribe(
+        self,
+        key: str,
+        callback: Callable[[Any], None],
+        *,
+        expect: type[Message] | None = None,
+        inline: bool = False,
     ) -> Declared:
         """Call ``callback(msg)`` on the bus thread for each message on ``key``.
 
         With ``expect``, a message of another kind counts as a decode error.
+        ``inline=True``: call it on the thread that read the message off the
+        network, not on a Python thread it is handed to: one thread switch
+        less a message, for a short callback on a 1 kHz stream. It must never
+        block: the link's other messages wait for it.
         """
         ...
 
@@ -485,7 +498,9 @@ class _BusBase:
     def _raw_put(self, key: str, data: bytes) -> None:
         raise NotImplementedError
 
-    def _raw_subscribe(self, key: str, deliver: Callable[[str, bytes], None]) -> Callable[[], None]:
+    def _raw_subscribe(
+        self, key: str, deliver: Callable[[str, bytes], None], *, inline: bool = False
+    ) -> Callable[[], None]:
         raise NotImplementedError
 
     def _raw_queue(self, key: str, maxlen: int, keep_latest: bool) -> _RawInbox:
@@ -532,11 +547,20 @@ class _BusBase:
         self._raw_put(key, data)
 
     @overload
-    def subscribe(self, key: str, callback: Callable[[Message], None]) -> Declared: ...
-    @overload
-    def subscribe(self, key: str, callback: Callable[[M], None], *, expect: type[M]) -> Declared: ...
     def subscribe(
-        self, key: str, callback: Callable[[Any], None], *, expect: type[Message] | None = None
+        self, key: str, callback: Callable[[Message], None], *, inline: bool = False
+    ) -> Declared: ...
+    @overload
+    def subscribe(
+        self, key: str, callback: Callable[[M], None], *, expect: type[M], inline: bool = False
+    ) -> Declared: ...
+    def subscribe(
+        self,
+        key: str,
+        callback: Callable[[Any], None],
+        *,
+        expect: type[Message] | None = None,
+        inline: bool = False,
     ) -> Declared:
         def deliver(sample_key: str, data: bytes) -> None:
             msg = self._decode(sample_key, data, expect)
@@ -544,7 +568,7 @@ class _BusBase:
                 self._call(sample_key, callback, msg)
 
         self._check_open()
-        return _Handle(self, self._raw_subscribe(key, deliver))
+        return _Handle(self, self._raw_subscribe(key, deliver, inline=inline))
 
     @overload
     def queue(self, key: str, *, maxlen: int, keep_latest: bool) -> Inbox[Message]: ...
@@ -790,12 +814,23 @@ class ZenohBus(_BusBase):
     def _raw_put(self, key: str, data: bytes) -> None:
         self._session.put(key, data)
 
-    def _raw_subscribe(self, key: str, deliver: Callable[[str, bytes], None]) -> Callable[[], None]:
+    def _raw_subscribe(
+        self, key: str, deliver: Callable[[str, bytes], None], *, inline: bool = False
+    ) -> Callable[[], None]:
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.PUT:
                 _guarded(deliver, str(sample.key_expr), sample.payload.to_bytes())
 
-        return self._session.declare_subscriber(key, on_sample).undeclare
+        handler: Any = on_sample
+        if inline:
+            # zenoh-python's unstable indirect=False: the network thread runs the callback.
+            # Measured, sim + estimator + a reader: the estimator's callback 0.41-0.42 ms
+            # after the sim's tick ended instead of 0.47-0.50 (p50), p99 1.4-2.0 vs 2.4-2.5.
+            try:
+                handler = zenoh.handlers.Callback(on_sample, indirect=False)
+            except TypeError:  # a zenoh without it: the callback runs on its own thread
+                logger.info("this zenoh has no inline callbacks; %s is handed to a Python thread", key)
+        return self._session.declare_subscriber(key, handler).undeclare
 
     def _raw_queue(self, key: str, maxlen: int, keep_latest: bool) -> _RawInbox:
         channel: Any = (
@@ -1047,7 +1082,10 @@ class InMemoryBus(_BusBase):
         for entry in self.network.matching(self.network.subscribers, zenoh.KeyExpr(key)):
             entry.target(key, data)
 
-    def _raw_subscribe(self, key: str, deliver: Callable[[str, bytes], None]) -> Callable[[], None]:
+    def _raw_subscribe(
+        self, key: str, deliver: Callable[[str, bytes], None], *, inline: bool = False
+    ) -> Callable[[], None]:
+        # Callbacks already run on the publisher's thread: inline changes nothing here.
         return self.network.add(self.network.subscribers, _Entry(self, zenoh.KeyExpr(key), deliver))
 
     def _raw_queue(self, key: str, maxlen: int, keep_latest: bool) -> _RawInbox:

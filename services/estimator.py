@@ -72,7 +72,8 @@ class EstimatorNode:
         self._pub_evt = bus.publisher(keys.estimator_events(), express=True, drop=False)
         self._pub_status = bus.publisher(keys.estimator_status(), drop=False)
         self._subs = [
-            bus.subscribe(keys.arm_state_all(), self._on_state, expect=ArmState),
+            # Inline: the 1 kHz state is processed on the thread that read it off the network.
+            bus.subscribe(keys.arm_state_all(), self._on_state, expect=ArmState, inline=True),
             bus.subscribe(keys.supervisor_context(), self._on_context, expect=MPContext),
         ]
 

@@ -556,6 +556,34 @@ def test_zenoh_carries_an_arm_state_from_one_session_to_another(zenoh_pair) -> N
     assert got == [sent]
 
 
+def _thread_name() -> str:
+    with open(f"/proc/self/task/{threading.get_native_id()}/comm") as f:
+        return f.read().strip()
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="thread names from Linux /proc")
+def test_an_inline_subscription_runs_on_zenohs_network_thread_and_checks_as_usual(zenoh_pair) -> None:
+    hub, peer, errors = zenoh_pair
+    inline: list[tuple[ArmState, str]] = []
+    handed: list[str] = []
+    peer.subscribe(
+        KEYS.arm_state("left"), lambda m: inline.append((m, _thread_name())), expect=ArmState, inline=True
+    )
+    peer.subscribe(KEYS.arm_state("left"), lambda m: handed.append(_thread_name()), expect=ArmState)
+    publisher = hub.publisher(KEYS.arm_state("left"), drop=False)
+    assert wait_until(lambda: publisher.matching)
+
+    hub.put_raw(KEYS.arm_state("left"), b"\xc1\xc1 garbage")  # still counted and skipped
+    sent = arm_state(7)
+    publisher.put(sent)
+
+    assert wait_until(lambda: len(inline) == 1 and len(handed) == 1)
+    assert inline[0][0] == sent
+    assert inline[0][1].startswith("rx-"), inline[0][1]  # zenoh's receive threads are rx-0, rx-1, ...
+    assert not handed[0].startswith("rx-"), handed[0]
+    assert peer.decode_errors == 2 and len(errors.seen) == 2  # once for each subscription
+
+
 def test_zenoh_counts_a_malformed_payload_and_still_delivers_the_next_sample(zenoh_pair) -> None:
     hub, peer, errors = zenoh_pair
     got: list[Message] = []
