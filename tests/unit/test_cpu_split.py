@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+from common.bus import Shutdown
+from services import launch
 
 # Run in a child: the split changes the calling process's affinity for good.
 SPLIT = (
@@ -45,3 +50,20 @@ def test_the_last_cpu_is_kept_for_the_sim_and_the_process_runs_on_the_others() -
 def test_with_one_cpu_nothing_is_kept_and_nothing_changes() -> None:
     one = min(os.sched_getaffinity(0))
     assert split_in_child({one}) == (None, [one])
+
+
+@pytest.mark.parametrize(("sim_cpu", "extra"), [(1, ["--cpu", "1", "--pacing", "spin"]), (None, [])])
+def test_the_launcher_gives_the_sim_its_cpu_and_spins_it_only_there(
+    sim_cpu: int | None, extra: list[str]
+) -> None:
+    args = launch.build_parser().parse_args([])
+    args.sim_cpu = sim_cpu
+    with Shutdown() as shutdown:
+        launcher = launch.Launcher(
+            args, "tcp/127.0.0.1:1", launch.Console(io.StringIO()), shutdown, Path("r.json")
+        )
+        sim = launcher.background_argv()["sim"]
+    assert ("--pacing" in sim) == (sim_cpu is not None)
+    if extra:
+        i = sim.index("--cpu")
+        assert sim[i : i + 4] == extra
