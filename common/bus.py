@@ -887,9 +887,6 @@ class ZenohBus(_BusBase):
         self._session.close()
 
 
-# --------------------------------------------------------------------------- in-memory
-
-
 # zenoh names the worker threads of its transmit runtime "tx-0", "tx-1", ...
 ZENOH_SENDER_PREFIX = "tx-"
 
@@ -946,6 +943,9 @@ class SenderThreads:
                 return f.read().startswith(self.prefix)
         except OSError:
             return False
+
+
+# --------------------------------------------------------------------------- in-memory
 
 
 def _intersects(a: zenoh.KeyExpr, b: zenoh.KeyExpr) -> bool:
