@@ -184,6 +184,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--samples", type=int, default=200_000, help="core samples timed (default 200000)")
     e.add_argument("--hour-ticks", type=int, default=3_600_000, help="ticks for the memory run (1 h)")
     e.add_argument("--bus-s", type=float, default=10.0, help="seconds of bus latency (default 10)")
+    e.add_argument(
+        "--share-cpus",
+        action="store_true",
+        help="the latency run does not keep a CPU for the sim alone (clipfix-launch --share-cpus)",
+    )
     e.add_argument("--json", action="store_true", help="print one JSON document")
     t = sub.add_parser("detect", help="every detector on the same simulated trials (Tables I, II)")
     t.add_argument("--trials", type=int, default=3, help="trials per setting (the paper: 10)")

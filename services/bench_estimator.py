@@ -14,7 +14,7 @@ from common.keys import Keys
 from common.messages import ArmState, Indicators
 from common.profiles import profile_fraction
 from services.core.estimator import Bartlett, ContactEstimator, EstimatorConfig, Phase
-from services.processes import free_port, python_module, spawn
+from services.processes import free_port, keep_cpu_for_the_sim, python_module, sim_cpu_args, spawn
 from services.ticks import TickAssembler
 
 TARGET_CORE_P99_US = 10.0
@@ -147,12 +147,16 @@ def bench_throughput_and_memory(hour_ticks: int) -> dict[str, Any]:
     }
 
 
-def bench_bus_latency(seconds: float) -> dict[str, Any]:
-    """Sim (real-time) and estimator as processes; latency from state publish to indicator publish."""
+def bench_bus_latency(seconds: float, sim_cpu: int | None = None) -> dict[str, Any]:
+    """Sim (real-time) and estimator as processes; latency from state publish to indicator publish.
+
+    ``sim_cpu``: the CPU kept for the sim (:func:`services.processes.keep_cpu_for_the_sim`), as
+    ``clipfix-launch`` runs it; None: it shares them all.
+    """
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     keys = Keys(CELL)
-    sim = spawn("sim", python_module("services.sim_server", "--listen", endpoint, "--cell", CELL,
-                                     "--log-level", "WARNING"), echo=None)  # fmt: skip
+    sim_argv = ["--listen", endpoint, "--cell", CELL, "--log-level", "WARNING", *sim_cpu_args(sim_cpu)]
+    sim = spawn("sim", python_module("services.sim_server", *sim_argv), echo=None)
     est = spawn("estimator", python_module("services.estimator", "--connect", endpoint, "--cell", CELL,
                                            "--log-level", "WARNING"), echo=None)  # fmt: skip
     lat: list[int] = []
@@ -176,6 +180,7 @@ def bench_bus_latency(seconds: float) -> dict[str, Any]:
     a = np.array(lat, dtype=float) / 1e6
     return {
         "seconds": seconds,
+        "sim_cpu": sim_cpu,
         "indicators": int(a.size),
         "p50_ms": round(float(np.percentile(a, 50)), 4),
         "p99_ms": round(float(np.percentile(a, 99)), 4),
@@ -187,7 +192,8 @@ def bench_bus_latency(seconds: float) -> dict[str, Any]:
 def run(args: Any) -> dict[str, Any]:
     core = bench_core(args.samples)
     mem = bench_throughput_and_memory(args.hour_ticks)
-    bus = bench_bus_latency(args.bus_s)
+    # Last: keeping a CPU for the sim confines this process to the others for good.
+    bus = bench_bus_latency(args.bus_s, None if args.share_cpus else keep_cpu_for_the_sim())
     return {
         "benchmark": "estimator",
         "config": EstimatorConfig().__dict__,

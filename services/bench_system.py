@@ -65,7 +65,15 @@ import numpy as np
 from common.bus import BusConfig, Inbox, ZenohBus
 from common.keys import Keys
 from common.messages import SCHEMA_VERSION, ArmState, ContactEvent, MPContext, SimStatus
-from services.processes import Child, free_port, keep_cpu_for_the_sim, python_module, spawn, stop_all
+from services.processes import (
+    Child,
+    free_port,
+    keep_cpu_for_the_sim,
+    python_module,
+    sim_cpu_args,
+    spawn,
+    stop_all,
+)
 
 CELL = "bench"
 ARMS = ("left", "right")
@@ -393,7 +401,7 @@ def run_once(
                     "--start-fixture",
                     fixture,
                     *common,
-                    *([] if sim_cpu is None else ["--cpu", str(sim_cpu), "--pacing", "spin"]),
+                    *sim_cpu_args(sim_cpu),
                 ),
                 echo=None,
             )

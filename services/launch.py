@@ -44,6 +44,7 @@ from services.processes import (
     free_port,
     keep_cpu_for_the_sim,
     python_module,
+    sim_cpu_args,
     spawn,
     stop_all,
 )
@@ -235,8 +236,7 @@ class Launcher:
             sim += ["--scene", a.scene]
         if a.fast:
             sim += ["--clock", "free"]
-        if a.sim_cpu is not None:  # its own CPU: it may spin on it between ticks
-            sim += ["--cpu", str(a.sim_cpu), "--pacing", "spin"]
+        sim += sim_cpu_args(a.sim_cpu)
         argv = {"sim": python_module("services.sim_server", *sim)}
         if not a.no_estimation:
             argv["estimator"] = python_module(

@@ -46,6 +46,12 @@ def keep_cpu_for_the_sim() -> int | None:
     return allowed[-1]
 
 
+def sim_cpu_args(cpu: int | None) -> list[str]:
+    """The sim's arguments for the CPU kept for it (none for None): it runs there alone and
+    spins between ticks (``--pacing spin``), which costs no one else a cycle."""
+    return [] if cpu is None else ["--cpu", str(cpu), "--pacing", "spin"]
+
+
 def python_module(module: str, *args: str) -> list[str]:
     """argv running ``python -m module args...`` with this interpreter."""
     return [sys.executable, "-m", module, *args]
