@@ -6,7 +6,6 @@ import ctypes
 import os
 import sys
 import threading
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -20,6 +19,7 @@ pytestmark = pytest.mark.skipif(
 )
 
 PR_SET_NAME = 15
+LINK_TIMEOUT_S = 10.0
 
 
 @contextmanager
@@ -78,10 +78,10 @@ def test_zenoh_names_its_sender_threads_as_expected() -> None:
         ZenohBus(BusConfig(connect=(endpoint,))) as sub_bus,
     ):
         inbox = sub_bus.queue_raw("clipfix/test/senders", maxlen=16, keep_latest=True)
-        deadline = time.monotonic() + 10
-        while inbox.try_recv() is None and time.monotonic() < deadline:
-            pub_bus.put_raw("clipfix/test/senders", b"x")
-            time.sleep(0.01)
+        sub_bus.declare_alive("clipfix/test/alive/senders")  # declared after the subscription
+        assert pub_bus.wait_alive("clipfix/test/alive/senders", LINK_TIMEOUT_S), "the sessions did not link"
+        pub_bus.put_raw("clipfix/test/senders", b"x")
+        assert inbox.recv(LINK_TIMEOUT_S) is not None, "the sample did not arrive"
         senders = SenderThreads()
         assert senders.update() >= 1, f"no thread named {ZENOH_SENDER_PREFIX}* in a linked zenoh session"
         assert all(os.sched_getscheduler(tid) == os.SCHED_BATCH for tid in senders.deferred)
