@@ -26,8 +26,12 @@ LOG_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 # How much a process off the 1 kHz path (the supervisor, the vision stub)
 # lowers its own priority: when it wakes with the sim and the estimator on a
-# two-core machine, the 1 kHz loops get the core first.
-BACKGROUND_NICE = 5
+# two-core machine, the 1 kHz loops get the core first. 10 weighs it about a
+# tenth of a nice-0 process; it still has the core whenever they sleep.
+BACKGROUND_NICE = 10
+# Linux's scheduling group of this process's session (autogroups): "/autogroup-N nice K".
+AUTOGROUP_FILE = "/proc/self/autogroup"
+NICE_MAX = 19
 
 
 def add_log_level(parser: argparse.ArgumentParser) -> None:
@@ -62,8 +66,40 @@ def freeze_gc() -> None:
 
 
 def run_in_background(increment: int = BACKGROUND_NICE) -> None:
-    """Lower this process's CPU priority by ``increment`` (``nice``); a refusal is logged, not fatal."""
+    """Lower this process's CPU priority by ``increment``; a refusal is logged, not fatal.
+
+    ``nice`` alone is not enough where Linux groups processes by session
+    (autogroups, on by default in most distributions' kernels, and on this
+    project's machines): the scheduler first shares a core among the groups,
+    and nice orders only the threads within one. ``services.processes.spawn``
+    starts each ClipFix process in a session of its own, so a niced supervisor
+    still weighed as much as the estimator. A process that leads its own
+    session therefore lowers its group too: that group holds only it and its
+    children. A process started from a shell leaves the shell's group alone.
+    Measured, ``clipfix-bench system --runs 8`` twice each (42 reactions):
+    with nice alone reaction p90 2.31 ms, 6 above 2 ms; with the
+    supervisor's group lowered as well p90 1.55 ms, 3 above 2 ms.
+    """
+    log = logging.getLogger("clipfix")
     try:
         os.nice(increment)
     except (OSError, AttributeError) as exc:  # AttributeError: no os.nice on this OS
-        logging.getLogger("clipfix").warning("could not lower the priority by %d: %s", increment, exc)
+        log.warning("could not lower the priority by %d: %s", increment, exc)
+    if not _leads_own_session():
+        return
+    try:
+        with open(AUTOGROUP_FILE) as f:
+            nice = int(f.read().split("nice")[1])
+        with open(AUTOGROUP_FILE, "w") as f:
+            f.write(str(min(NICE_MAX, nice + increment)))
+    except FileNotFoundError:  # a kernel without autogroups: nice did it all
+        return
+    except (OSError, ValueError, IndexError) as exc:
+        log.warning("could not lower the priority of this session's group by %d: %s", increment, exc)
+
+
+def _leads_own_session() -> bool:
+    try:
+        return os.getsid(0) == os.getpid()
+    except (OSError, AttributeError):  # AttributeError: no sessions on this OS
+        return False

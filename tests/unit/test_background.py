@@ -1,0 +1,53 @@
+"""``common.cli.run_in_background``: a process that leads its own session lowers its
+session's scheduling group (Linux autogroups), one started from a shell does not."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from common.cli import AUTOGROUP_FILE
+
+# Prints the autogroup's nice before and after, and the process's own nice after.
+PROBE = """
+import os
+from common.cli import AUTOGROUP_FILE, run_in_background
+def group_nice():
+    with open(AUTOGROUP_FILE) as f:
+        return int(f.read().split("nice")[1])
+before = group_nice()
+run_in_background(3)
+print(before, group_nice(), os.nice(0))
+"""
+
+needs_autogroups = pytest.mark.skipif(not os.path.exists(AUTOGROUP_FILE), reason="no Linux autogroups")
+
+
+def probe(*, new_session: bool) -> tuple[int, int, int]:
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=30,
+        start_new_session=new_session,
+    ).stdout.split()
+    before, after, own = map(int, out)
+    return before, after, own
+
+
+@needs_autogroups
+def test_a_session_leader_lowers_its_group() -> None:
+    before, after, own = probe(new_session=True)
+    assert after == min(19, before + 3)
+    assert own >= 3
+
+
+@needs_autogroups
+def test_a_process_in_the_callers_session_leaves_its_group_alone() -> None:
+    before, after, own = probe(new_session=False)
+    assert after == before  # the caller's terminal session is not reniced
+    assert own >= 3
