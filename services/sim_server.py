@@ -216,6 +216,8 @@ class SimServer:
             keys.estimator_events(), maxlen=INBOX_DEPTH, keep_latest=False, expect=ContactEvent
         )
         self.reflexes: Reflexes[Prepared] = Reflexes()
+        # Events a spinning loop took (and decoded) between ticks, for the next tick to fire.
+        self._early_events: list[ContactEvent] = []
         self._lock = threading.Lock()
         self._alive: set[str] = set()
         self._lost: deque[tuple[str, int]] = deque()
@@ -281,6 +283,9 @@ class SimServer:
     def _take_commands(self) -> tuple[list[MPCommand], int]:
         """Fire the reflexes this tick's events name, then take the tick's commands.
 
+        The tick's events are those a spinning loop took while it waited
+        (:meth:`_take_events_early`) and those in the inbox now.
+
         Events first: nothing stands between a contact event and the switch it
         fires. A command without a trigger (or a hold) for the same arm in the
         same tick still wins, as a commander's own switch racing the event
@@ -291,7 +296,8 @@ class SimServer:
         (``monotonic_ns``): from there on the tick's torques follow them.
         """
         # Armed commands were checked and resolved on arrival: firing only switches.
-        fired = {reflex.cmd.arm: reflex for reflex in self.reflexes.fire(self._events_in.drain())}
+        events, self._early_events = self._early_events + self._events_in.drain(), []
+        fired = {reflex.cmd.arm: reflex for reflex in self.reflexes.fire(events)}
         for reflex in fired.values():
             self.runner.switch(reflex)
         applied_ns = time.monotonic_ns()
@@ -483,6 +489,7 @@ class SimServer:
                 if delay > 0:
                     if self.spin:
                         while time.perf_counter() < next_t:
+                            self._take_events_early()
                             _sched_yield()
                     else:
                         time.sleep(delay)
@@ -493,6 +500,16 @@ class SimServer:
             # write the tick's messages now, not when the scheduler next looks.
             _sched_yield()
         return self.stats()
+
+    def _take_events_early(self) -> None:
+        """Take (and decode) the events that came in since the tick, so the next one only fires them.
+
+        Measured in the loop: draining one event at the start of a tick took
+        100-230 us (the decode ~80 % of it, its code cold after the physics),
+        all of it between the event and its switch; between ticks the loop
+        only waits.
+        """
+        self._early_events.extend(self._events_in.drain())
 
     def _defer_senders(self) -> None:
         if n := self._senders.update():

@@ -80,3 +80,28 @@ def test_a_commanders_switch_in_the_same_tick_as_the_event_wins(cell) -> None:  
     assert [c.arm for c in fired] == ["right"]  # the left reflex was replaced before any torque
     assert mp_ids(server) == [7, 6]
     assert server.reflexes.armed("left") is None and server.reflexes.armed("right") is None
+
+
+def test_an_event_taken_between_ticks_fires_at_the_next_tick_once(cell) -> None:  # type: ignore[no-untyped-def]
+    server, bus, _, _, _, _ = cell
+    bus.publisher(KEYS.estimator_events(), drop=False).put(contact_event(2, [0, 1]))
+
+    server._take_events_early()  # what a spinning loop does while it waits for the tick
+    assert mp_ids(server) == [5, 5]  # taken, not yet fired: the switch belongs to the tick
+    fired, _ = server._take_commands()
+    again, _ = server._take_commands()
+
+    assert {c.mp_id for c in fired} == {6} and mp_ids(server) == [6, 6]
+    assert again == []
+
+
+def test_an_event_taken_early_is_not_lost_to_those_in_the_inbox_at_the_tick(cell) -> None:  # type: ignore[no-untyped-def]
+    server, bus, cmd, frame, params, _ = cell
+    events = bus.publisher(KEYS.estimator_events(), drop=False)
+    events.put(contact_event(2, [0, 1]))  # the one the reflex waits for, taken early
+    server._take_events_early()
+    events.put(contact_event(3, [0, 1]))  # another attempt's, in the inbox at the tick
+
+    fired, _ = server._take_commands()
+
+    assert {c.mp_id for c in fired} == {6} and mp_ids(server) == [6, 6]
