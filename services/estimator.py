@@ -22,7 +22,7 @@ from collections import deque
 import numpy as np
 
 from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import add_log_level, freeze_gc, refuse, start_logging
+from common.cli import SHORT_SLICE_US, add_log_level, freeze_gc, refuse, request_short_slice, start_logging
 from common.errors import ClipFixError
 from common.keys import Keys
 from common.messages import (
@@ -237,6 +237,13 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"SCHED_FIFO priority of the thread that processes ticks, 0 for none "
         f"(default {RT_PRIORITY}; refused without privileges, then normal priority)",
     )
+    p.add_argument(
+        "--slice-us",
+        type=int,
+        default=SHORT_SLICE_US,
+        help="scheduler slice to ask Linux for, for its threads and the bus's [us], 0 for the "
+        f"kernel's default (default {SHORT_SLICE_US}: a woken thread runs at once)",
+    )
     add_log_level(p)
     add_bus_arguments(p)
     return p
@@ -249,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
         keys = Keys(args.cell)
         config = EstimatorConfig(window_s=args.window_ms * 1e-3, E=args.E, Z=args.Z, F_c_n=args.F_c)
         bus_config = BusConfig.from_args(args)
+        if args.slice_us:
+            request_short_slice(args.slice_us)  # before the bus: its threads inherit it
     except ClipFixError as exc:
         return refuse("clipfix-estimator", exc)
     logger.info("config %s", config)

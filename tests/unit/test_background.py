@@ -1,5 +1,6 @@
-"""``common.cli.run_in_background``: a process that leads its own session lowers its
-session's scheduling group (Linux autogroups), one started from a shell does not."""
+"""Scheduling helpers of ``common.cli``: ``run_in_background`` (a process that leads its own
+session lowers its session's scheduling group, Linux autogroups; one started from a shell does
+not) and ``request_short_slice`` (the slice holds for the threads started after it)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ import sys
 
 import pytest
 
-from common.cli import AUTOGROUP_FILE
+from common.cli import AUTOGROUP_FILE, request_short_slice, sched_slice_ns
+from common.errors import ConfigError
 
 # Prints the autogroup's nice before and after, and the process's own nice after.
 PROBE = """
@@ -51,3 +53,33 @@ def test_a_process_in_the_callers_session_leaves_its_group_alone() -> None:
     before, after, own = probe(new_session=False)
     assert after == before  # the caller's terminal session is not reniced
     assert own >= 3
+
+
+# Asks for a short slice, then prints the calling thread's slice and a new thread's.
+SLICE_PROBE = """
+import threading
+from common.cli import request_short_slice, sched_slice_ns
+ok = request_short_slice(250)
+later = []
+t = threading.Thread(target=lambda: later.append(sched_slice_ns()))
+t.start()
+t.join()
+print(int(ok), sched_slice_ns(), later[0])
+"""
+
+
+@pytest.mark.skipif(sched_slice_ns() is None, reason="no sched_getattr here")
+def test_a_short_slice_holds_for_the_thread_and_the_threads_it_starts() -> None:
+    out = subprocess.run(
+        [sys.executable, "-c", SLICE_PROBE], capture_output=True, text=True, check=True, timeout=30
+    ).stdout.split()
+    ok, own, later = map(int, out)
+    if not ok:
+        pytest.skip("this kernel refuses a custom slice")
+    assert own == later == 250_000
+
+
+@pytest.mark.parametrize("us", [0, 99, 100_001, 150.0])
+def test_a_slice_out_of_range_is_refused_by_name(us: object) -> None:
+    with pytest.raises(ConfigError, match="slice_us"):
+        request_short_slice(us)  # type: ignore[arg-type]
