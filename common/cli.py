@@ -80,9 +80,10 @@ def run_in_background(increment: int = BACKGROUND_NICE) -> None:
     still weighed as much as the estimator. A process that leads its own
     session therefore lowers its group too: that group holds only it and its
     children. A process started from a shell leaves the shell's group alone.
-    Measured, ``clipfix-bench system --runs 8`` twice each (42 reactions):
-    with nice alone reaction p90 2.31 ms, 6 above 2 ms; with the
-    supervisor's group lowered as well p90 1.55 ms, 3 above 2 ms.
+    Measured, ``clipfix-bench system --runs 8``, two runs each (42
+    reactions; the two pairs ten minutes apart): with nice alone reaction p90
+    2.31 ms, 6 above 2 ms; with the supervisor's group lowered as well p90
+    1.55 ms, 3 above 2 ms.
     """
     log = logging.getLogger("clipfix")
     try:
