@@ -216,7 +216,7 @@ class SimServer:
             keys.estimator_events(), maxlen=INBOX_DEPTH, keep_latest=False, expect=ContactEvent
         )
         self.reflexes: Reflexes[Prepared] = Reflexes()
-        # Events a spinning loop took (and decoded) between ticks, for the next tick to fire.
+        # Events taken (and decoded) for the next tick to fire, most while a spinning loop waits.
         self._early_events: list[ContactEvent] = []
         self._lock = threading.Lock()
         self._alive: set[str] = set()
@@ -283,8 +283,8 @@ class SimServer:
     def _take_commands(self) -> tuple[list[MPCommand], int]:
         """Fire the reflexes this tick's events name, then take the tick's commands.
 
-        The tick's events are those a spinning loop took while it waited
-        (:meth:`_take_events_early`) and those in the inbox now.
+        The tick's events are those a spinning loop took while it waited and
+        those in the inbox now, both by :meth:`_take_events`.
 
         Events first: nothing stands between a contact event and the switch it
         fires. A command without a trigger (or a hold) for the same arm in the
@@ -296,7 +296,8 @@ class SimServer:
         (``monotonic_ns``): from there on the tick's torques follow them.
         """
         # Armed commands were checked and resolved on arrival: firing only switches.
-        events, self._early_events = self._early_events + self._events_in.drain(), []
+        self._take_events()  # what came in since the wait, after what the wait took
+        events, self._early_events = self._early_events, []
         fired = {reflex.cmd.arm: reflex for reflex in self.reflexes.fire(events)}
         for reflex in fired.values():
             self.runner.switch(reflex)
@@ -489,7 +490,7 @@ class SimServer:
                 if delay > 0:
                     if self.spin:
                         while time.perf_counter() < next_t:
-                            self._take_events_early()
+                            self._take_events()
                             _sched_yield()
                     else:
                         time.sleep(delay)
@@ -501,9 +502,10 @@ class SimServer:
             _sched_yield()
         return self.stats()
 
-    def _take_events_early(self) -> None:
-        """Take (and decode) the events that came in since the tick, so the next one only fires them.
+    def _take_events(self) -> None:
+        """Take (and decode) the inbox's events into those the next tick fires.
 
+        A spinning loop calls it while it waits, so the tick only fires them.
         Measured in the loop: draining one event at the start of a tick took
         100-230 us (the decode ~80 % of it, its code cold after the physics),
         all of it between the event and its switch; between ticks the loop

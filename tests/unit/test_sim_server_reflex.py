@@ -86,7 +86,7 @@ def test_an_event_taken_between_ticks_fires_at_the_next_tick_once(cell) -> None:
     server, bus, _, _, _, _ = cell
     bus.publisher(KEYS.estimator_events(), drop=False).put(contact_event(2, [0, 1]))
 
-    server._take_events_early()  # what a spinning loop does while it waits for the tick
+    server._take_events()  # what a spinning loop does while it waits for the tick
     assert mp_ids(server) == [5, 5]  # taken, not yet fired: the switch belongs to the tick
     fired, _ = server._take_commands()
     again, _ = server._take_commands()
@@ -99,7 +99,7 @@ def test_an_event_taken_early_is_not_lost_to_those_in_the_inbox_at_the_tick(cell
     server, bus, cmd, frame, params, _ = cell
     events = bus.publisher(KEYS.estimator_events(), drop=False)
     events.put(contact_event(2, [0, 1]))  # the one the reflex waits for, taken early
-    server._take_events_early()
+    server._take_events()
     events.put(contact_event(3, [0, 1]))  # another attempt's, in the inbox at the tick
 
     fired, _ = server._take_commands()
