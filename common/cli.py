@@ -93,14 +93,24 @@ def run_in_background(increment: int = BACKGROUND_NICE) -> None:
     if not _leads_own_session():
         return
     try:
-        with open(AUTOGROUP_FILE) as f:
-            nice = int(f.read().split("nice")[1])
+        nice = autogroup_nice()
         with open(AUTOGROUP_FILE, "w") as f:
             f.write(str(min(NICE_MAX, nice + increment)))
     except FileNotFoundError:  # a kernel without autogroups: nice did it all
         return
     except (OSError, ValueError, IndexError) as exc:
         log.warning("could not lower the priority of this session's group by %d: %s", increment, exc)
+
+
+def autogroup_nice() -> int:
+    """The nice of this process's scheduling group (Linux autogroups).
+
+    Raises:
+        FileNotFoundError: a kernel without autogroups.
+        OSError, ValueError, IndexError: the file could not be read as "/autogroup-N nice K".
+    """
+    with open(AUTOGROUP_FILE) as f:
+        return int(f.read().split("nice")[1])
 
 
 def _leads_own_session() -> bool:
@@ -152,16 +162,21 @@ def _sched_attr_calls() -> tuple[ctypes.CDLL, int, int] | None:
         return None
 
 
+def _read_sched_attr(libc: ctypes.CDLL, getattr_nr: int, tid: int) -> _SchedAttr | None:
+    attr = _SchedAttr()
+    if libc.syscall(getattr_nr, tid, ctypes.byref(attr), ctypes.sizeof(attr), 0) != 0:
+        return None
+    return attr
+
+
 def sched_slice_ns(tid: int = 0) -> int | None:
     """The slice the scheduler gives thread ``tid`` (0: the calling one) [ns]; None where unknown."""
     calls = _sched_attr_calls()
     if calls is None:
         return None
     libc, _, getattr_nr = calls
-    attr = _SchedAttr()
-    if libc.syscall(getattr_nr, tid, ctypes.byref(attr), ctypes.sizeof(attr), 0) != 0:
-        return None
-    return int(attr.sched_runtime)
+    attr = _read_sched_attr(libc, getattr_nr, tid)
+    return None if attr is None else int(attr.sched_runtime)
 
 
 def request_short_slice(us: int = SHORT_SLICE_US) -> bool:
@@ -189,8 +204,8 @@ def request_short_slice(us: int = SHORT_SLICE_US) -> bool:
         )
         return False
     libc, setattr_nr, getattr_nr = calls
-    attr = _SchedAttr()
-    if libc.syscall(getattr_nr, 0, ctypes.byref(attr), ctypes.sizeof(attr), 0) != 0:
+    attr = _read_sched_attr(libc, getattr_nr, 0)
+    if attr is None:
         log.warning("could not read this thread's scheduling: %s", os.strerror(ctypes.get_errno()))
         return False
     before = int(attr.sched_runtime)

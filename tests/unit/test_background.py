@@ -16,13 +16,10 @@ from common.errors import ConfigError
 # Prints the autogroup's nice before and after, and the process's own nice after.
 PROBE = """
 import os
-from common.cli import AUTOGROUP_FILE, run_in_background
-def group_nice():
-    with open(AUTOGROUP_FILE) as f:
-        return int(f.read().split("nice")[1])
-before = group_nice()
+from common.cli import autogroup_nice, run_in_background
+before = autogroup_nice()
 run_in_background(3)
-print(before, group_nice(), os.nice(0))
+print(before, autogroup_nice(), os.nice(0))
 """
 
 needs_autogroups = pytest.mark.skipif(not os.path.exists(AUTOGROUP_FILE), reason="no Linux autogroups")
