@@ -33,7 +33,8 @@ LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 # two-core machine, the 1 kHz loops get the core first. 10 weighs it about a
 # tenth of a nice-0 process; it still has the core whenever they sleep.
 BACKGROUND_NICE = 10
-# Linux's scheduling group of this process's session (autogroups): "/autogroup-N nice K".
+# Linux's scheduling group of this process's session (autogroups): "/autogroup-N nice K",
+# or nothing for a process in the root group (one whose session was never made by setsid).
 AUTOGROUP_FILE = "/proc/self/autogroup"
 NICE_MAX = 19
 
@@ -94,23 +95,38 @@ def run_in_background(increment: int = BACKGROUND_NICE) -> None:
         return
     try:
         nice = autogroup_nice()
+        if nice is None:  # the root group: not this session's to change
+            return
         with open(AUTOGROUP_FILE, "w") as f:
             f.write(str(min(NICE_MAX, nice + increment)))
     except FileNotFoundError:  # a kernel without autogroups: nice did it all
         return
-    except (OSError, ValueError, IndexError) as exc:
+    except (OSError, ValueError) as exc:
         log.warning("could not lower the priority of this session's group by %d: %s", increment, exc)
 
 
-def autogroup_nice() -> int:
-    """The nice of this process's scheduling group (Linux autogroups).
+def autogroup_nice(path: str = AUTOGROUP_FILE) -> int | None:
+    """The nice of this process's scheduling group (Linux autogroups); None in the root group.
+
+    Linux prints nothing for a process outside any autogroup: one whose session
+    was never made by ``setsid`` (a child of PID 1 run without it, as some CI
+    runners start their jobs).
 
     Raises:
         FileNotFoundError: a kernel without autogroups.
-        OSError, ValueError, IndexError: the file could not be read as "/autogroup-N nice K".
+        OSError, ValueError: the file could not be read as "/autogroup-N nice K".
     """
-    with open(AUTOGROUP_FILE) as f:
-        return int(f.read().split("nice")[1])
+    with open(path) as f:
+        text = f.read()
+    if not text.strip():
+        return None
+    parts = text.split()
+    if len(parts) == 3 and parts[0].startswith("/autogroup-") and parts[1] == "nice":
+        try:
+            return int(parts[2])
+        except ValueError:
+            pass
+    raise ValueError(f"{path}: expected '/autogroup-N nice K', read {text!r}")
 
 
 def _leads_own_session() -> bool:
