@@ -8,7 +8,8 @@ Layout (``<cell>`` isolates one robot cell, so two cells can share a network)::
     clipfix/<cell>/sim/truth                ClipTruth (evaluation only)
     clipfix/<cell>/sim/shape                CableShape, the true cable (vision's input)
     clipfix/<cell>/sim/status               SimStatus
-    clipfix/<cell>/estimator/{indicators,events,status}
+    clipfix/<cell>/estimator/{indicators,status}
+    clipfix/<cell>/estimator/events/<detector>  ContactEvent, one key a detector
     clipfix/<cell>/supervisor/{context,status}
     clipfix/<cell>/supervisor/query/<name>  queryables, e.g. "status", "abort"
     clipfix/<cell>/vision/shape             CableShape, noisy and late (30 Hz)
@@ -95,9 +96,18 @@ class Keys:
         """Contact indicators, one sample per estimator tick."""
         return self._key("estimator", "indicators")
 
+    def estimator_event(self, detector: str) -> str:
+        """Contact events of one detector (never dropped).
+
+        A key each, so a subscriber that acts on one detector (the sim's
+        reflexes wait on the skill's) is sent only that one's events.
+        """
+        return self._key("estimator", "events", _segment("detector", detector))
+
     def estimator_events(self) -> str:
-        """Contact events (never dropped)."""
-        return self._key("estimator", "events")
+        """Contact events of every detector (wildcard; ``**`` also matches the one
+        events key of recordings made before the keys were split by detector)."""
+        return self._key("estimator", "events", "**")
 
     def estimator_status(self) -> str:
         """Estimator health and status."""

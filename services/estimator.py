@@ -68,8 +68,12 @@ class EstimatorNode:
         self._status_seq = 0
         self._event_seq = 0
         self._pub_ind = bus.publisher(keys.estimator_indicators(), express=True)
-        # Express: the supervisor switches MPs on these.
-        self._pub_evt = bus.publisher(keys.estimator_events(), express=True, drop=False)
+        # Express: the sim's reflexes and the supervisor switch MPs on these. By
+        # DETECTORS index, a key each: the sim subscribes only to the detector its
+        # reflexes wait on, and decodes nothing else between an event and its switch.
+        self._pub_evt = [
+            bus.publisher(keys.estimator_event(name), express=True, drop=False) for name in DETECTORS
+        ]
         self._pub_status = bus.publisher(keys.estimator_status(), drop=False)
         self._subs = [
             # Inline: the 1 kHz state is processed on the thread that read it off the network.
@@ -116,7 +120,7 @@ class EstimatorNode:
         for d, state in out.events:
             self._event_seq += 1
             event = contact_event_of(self.core, t, d, state, self._event_seq, time.monotonic_ns())
-            self._pub_evt.put(event)
+            self._pub_evt[d].put(event)
             if event.detector == "cci":
                 logger.info(
                     "attempt %d %s: zeta %s at t=%.3f s",

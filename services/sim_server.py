@@ -27,7 +27,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from common.bus import DEFAULT_ENDPOINT, Bus, BusConfig, SenderThreads, Shutdown, ZenohBus, add_bus_arguments
+from common.bus import (
+    DEFAULT_ENDPOINT,
+    Bus,
+    BusConfig,
+    Inbox,
+    SenderThreads,
+    Shutdown,
+    ZenohBus,
+    add_bus_arguments,
+)
 from common.cli import add_log_level, freeze_gc, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
@@ -61,6 +70,10 @@ REANCHOR_AFTER_S = 0.02
 STATS_WINDOW_TICKS = 60_000
 STATUS_PERIOD_S = 1.0
 INBOX_DEPTH = 256
+# The detectors whose events the sim takes from the start: the skill's
+# (services.supervisor.DETECTOR), so that no subscription is still on its way
+# when its first event comes. A reflex armed on another adds that one then.
+EVENTS_FROM_START = ("cci",)
 PR_SET_TIMERSLACK = 29
 # Off by default: on a 2-core machine a SCHED_FIFO sim loop improves its own
 # p99 tick period a little (1.06 vs 1.19 ms measured) but stretches the
@@ -211,10 +224,11 @@ class SimServer:
             )
             for a in self.arms
         }
-        # The estimator's events fire the armed set-points (reflexes).
-        self._events_in = bus.queue(
-            keys.estimator_events(), maxlen=INBOX_DEPTH, keep_latest=False, expect=ContactEvent
-        )
+        # The estimator's events fire the armed set-points (reflexes): only those of
+        # the detectors a reflex waits on, each detector's on its own key.
+        self._events_in: dict[str, Inbox[ContactEvent]] = {}
+        for detector in EVENTS_FROM_START:
+            self._listen_for(detector)
         self.reflexes: Reflexes[Prepared] = Reflexes()
         # Events taken (and decoded) for the next tick to fire, most while a spinning loop waits.
         self._early_events: list[ContactEvent] = []
@@ -325,6 +339,7 @@ class SimServer:
                     self._reject(cmd, problems)
                     continue
                 if cmd.trigger_detector:
+                    self._listen_for(cmd.trigger_detector)
                     self.reflexes.arm(cmd, ready)
                 else:
                     self.runner.switch(ready)
@@ -509,9 +524,22 @@ class SimServer:
         Measured in the loop: draining one event at the start of a tick took
         100-230 us (the decode ~80 % of it, its code cold after the physics),
         all of it between the event and its switch; between ticks the loop
-        only waits.
+        only waits. Only the detectors a reflex waits on are subscribed: with
+        every detector's events, 2-4 came in together and the drain at the
+        tick took p50 0.12, max 0.38 ms (``clipfix-bench system --runs 8``,
+        scratch timing in this loop); with the skill's alone, one, and 86 %
+        of them were taken while the loop waited (33 % before).
         """
-        self._early_events.extend(self._events_in.drain())
+        for inbox in self._events_in.values():
+            self._early_events.extend(inbox.drain())
+
+    def _listen_for(self, detector: str) -> None:
+        """Take ``detector``'s events from now on (a reflex is armed on it); once per detector."""
+        if detector not in self._events_in:
+            key = self.keys.estimator_event(detector)
+            self._events_in[detector] = self.bus.queue(
+                key, maxlen=INBOX_DEPTH, keep_latest=False, expect=ContactEvent
+            )
 
     def _defer_senders(self) -> None:
         if n := self._senders.update():

@@ -229,8 +229,8 @@ def test_a_keep_latest_queue_drops_the_oldest_when_full(network) -> None:
 
 def test_a_fifo_queue_delivers_everything_in_order_by_holding_the_sender_back(network) -> None:
     sender, receiver, _ = network
-    inbox = receiver.queue(KEYS.estimator_events(), maxlen=2, keep_latest=False, expect=SimStatus)
-    publisher = sender.publisher(KEYS.estimator_events(), drop=False)
+    inbox = receiver.queue(KEYS.estimator_event("cci"), maxlen=2, keep_latest=False, expect=SimStatus)
+    publisher = sender.publisher(KEYS.estimator_event("cci"), drop=False)
     codes = [f"event{i}" for i in range(20)]
     producer = threading.Thread(target=lambda: [publisher.put(status(c)) for c in codes])
 

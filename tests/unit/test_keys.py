@@ -21,6 +21,7 @@ def every_key(keys: Keys) -> list[str]:
         keys.sim_truth(),
         keys.sim_status(),
         keys.estimator_indicators(),
+        keys.estimator_event("cci"),
         keys.estimator_events(),
         keys.estimator_status(),
         keys.supervisor_context(),
@@ -44,7 +45,8 @@ def test_keys_follow_the_documented_layout() -> None:
     assert keys.sim_truth() == "clipfix/cell1/sim/truth"
     assert keys.sim_status() == "clipfix/cell1/sim/status"
     assert keys.estimator_indicators() == "clipfix/cell1/estimator/indicators"
-    assert keys.estimator_events() == "clipfix/cell1/estimator/events"
+    assert keys.estimator_event("cci") == "clipfix/cell1/estimator/events/cci"
+    assert keys.estimator_events() == "clipfix/cell1/estimator/events/**"
     assert keys.estimator_status() == "clipfix/cell1/estimator/status"
     assert keys.supervisor_context() == "clipfix/cell1/supervisor/context"
     assert keys.supervisor_status() == "clipfix/cell1/supervisor/status"
@@ -80,6 +82,12 @@ def test_the_wildcards_cover_exactly_what_they_are_for() -> None:
     assert zenoh.KeyExpr(keys.alive_role("sim")).includes(keys.alive("sim", "sim0"))
     assert not zenoh.KeyExpr(keys.alive_role("sim")).intersects(keys.alive("estimator", "sim"))
     assert not alive.intersects(keys.sim_status())
+    all_events = zenoh.KeyExpr(keys.estimator_events())
+    assert all_events.includes(keys.estimator_event("cci"))
+    assert all_events.includes(keys.estimator_event("cusum"))
+    assert all_events.includes(f"{keys.prefix}/estimator/events")  # recorded before the split
+    assert not all_events.intersects(keys.estimator_status())
+    assert not zenoh.KeyExpr(keys.estimator_event("cci")).intersects(keys.estimator_event("fc"))
     for key in every_key(keys):
         assert zenoh.KeyExpr(keys.everything()).includes(key)
 
@@ -114,6 +122,7 @@ def test_a_cell_that_is_not_one_plain_segment_is_rejected(bad: str) -> None:
         (lambda k, s: k.arm_command(s), "arm"),
         (lambda k, s: k.gripper_command(s), "arm"),
         (lambda k, s: k.supervisor_query(s), "query name"),
+        (lambda k, s: k.estimator_event(s), "detector"),
         (lambda k, s: k.alive(s, "x"), "role"),
         (lambda k, s: k.alive("x", s), "name"),
         (lambda k, s: k.alive_role(s), "role"),

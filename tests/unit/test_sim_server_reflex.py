@@ -1,5 +1,6 @@
 """The sim loop's order within a tick: a contact event fires its reflex before the tick's
-commands are taken, and a commander's own switch in the same tick still wins."""
+commands are taken, and a commander's own switch in the same tick still wins. The sim takes
+the events of the detectors a reflex waits on, and no others."""
 
 from __future__ import annotations
 
@@ -24,9 +25,9 @@ COMMANDER = "unit-test"
 ARMS = ("left", "right")
 
 
-def contact_event(attempt: int, zeta: list[int]) -> ContactEvent:
+def contact_event(attempt: int, zeta: list[int], detector: str = "cci") -> ContactEvent:
     return ContactEvent(
-        stamp_ns=0, seq=0, mp_id=0, attempt=attempt, fixture="P1", detector="cci", state=zeta[-1],
+        stamp_ns=0, seq=0, mp_id=0, attempt=attempt, fixture="P1", detector=detector, state=zeta[-1],
         zeta=np.array(zeta, float), zeta_t_s=np.zeros(len(zeta)), wall_ns=time.monotonic_ns(),
     )  # fmt: skip
 
@@ -60,7 +61,7 @@ def mp_ids(server: SimServer) -> list[int]:
 def test_an_event_alone_fires_the_armed_reflex_of_both_arms(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, _, _, _, _ = cell
     assert mp_ids(server) == [5, 5]
-    bus.publisher(KEYS.estimator_events(), drop=False).put(contact_event(2, [0, 1]))
+    bus.publisher(KEYS.estimator_event("cci"), drop=False).put(contact_event(2, [0, 1]))
 
     fired, _ = server._take_commands()
 
@@ -70,7 +71,7 @@ def test_an_event_alone_fires_the_armed_reflex_of_both_arms(cell) -> None:  # ty
 
 def test_a_commanders_switch_in_the_same_tick_as_the_event_wins(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, cmd, frame, params, _ = cell
-    bus.publisher(KEYS.estimator_events(), drop=False).put(contact_event(2, [0, 1]))
+    bus.publisher(KEYS.estimator_event("cci"), drop=False).put(contact_event(2, [0, 1]))
     for sp in set_points("stretch", frame, params, commander=COMMANDER, mp_id=7):
         if sp.arm == "left":
             cmd["left"].put(sp)  # the left arm's MP ends on its own as the event comes
@@ -84,7 +85,7 @@ def test_a_commanders_switch_in_the_same_tick_as_the_event_wins(cell) -> None:  
 
 def test_an_event_taken_between_ticks_fires_at_the_next_tick_once(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, _, _, _, _ = cell
-    bus.publisher(KEYS.estimator_events(), drop=False).put(contact_event(2, [0, 1]))
+    bus.publisher(KEYS.estimator_event("cci"), drop=False).put(contact_event(2, [0, 1]))
 
     server._take_events()  # what a spinning loop does while it waits for the tick
     assert mp_ids(server) == [5, 5]  # taken, not yet fired: the switch belongs to the tick
@@ -97,7 +98,7 @@ def test_an_event_taken_between_ticks_fires_at_the_next_tick_once(cell) -> None:
 
 def test_an_event_taken_early_is_not_lost_to_those_in_the_inbox_at_the_tick(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, cmd, frame, params, _ = cell
-    events = bus.publisher(KEYS.estimator_events(), drop=False)
+    events = bus.publisher(KEYS.estimator_event("cci"), drop=False)
     events.put(contact_event(2, [0, 1]))  # the one the reflex waits for, taken early
     server._take_events()
     events.put(contact_event(3, [0, 1]))  # another attempt's, in the inbox at the tick
@@ -105,3 +106,28 @@ def test_an_event_taken_early_is_not_lost_to_those_in_the_inbox_at_the_tick(cell
     fired, _ = server._take_commands()
 
     assert {c.mp_id for c in fired} == {6} and mp_ids(server) == [6, 6]
+
+
+def test_another_detectors_event_is_not_even_taken(cell) -> None:  # type: ignore[no-untyped-def]
+    server, bus, _, _, _, _ = cell
+    bus.publisher(KEYS.estimator_event("fc"), drop=False).put(contact_event(2, [0, 1], detector="fc"))
+
+    server._take_events()
+    fired, _ = server._take_commands()
+
+    assert server._early_events == [] and fired == [] and mp_ids(server) == [5, 5]
+    assert sorted(server._events_in) == ["cci"]  # nothing armed on fc: no fc subscription
+
+
+def test_a_reflex_armed_on_another_detector_is_fired_by_that_ones_event(cell) -> None:  # type: ignore[no-untyped-def]
+    server, bus, cmd, frame, params, _ = cell
+    for sp in set_points("pause", frame, params, commander=COMMANDER, mp_id=8):
+        cmd[sp.arm].put(armed(sp, "cusum", 2, (0, 1)))  # replaces the cci reflex
+    server._take_commands()
+    bus.publisher(KEYS.estimator_event("cci"), drop=False).put(contact_event(2, [0, 1]))
+    assert server._take_commands()[0] == []  # cci no longer fires anything
+
+    bus.publisher(KEYS.estimator_event("cusum"), drop=False).put(contact_event(2, [0, 1], "cusum"))
+    fired, _ = server._take_commands()
+
+    assert {c.mp_id for c in fired} == {8} and mp_ids(server) == [8, 8]
