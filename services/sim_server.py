@@ -230,8 +230,8 @@ class SimServer:
         for detector in EVENTS_FROM_START:
             self._listen_for(detector)
         self.reflexes: Reflexes[Prepared] = Reflexes()
-        # Events taken (and decoded) for the next tick to fire, most while a spinning loop waits.
-        self._early_events: list[ContactEvent] = []
+        # Reflexes fired since the last tick (most while a spinning loop waited), by arm.
+        self._fired: dict[str, Prepared] = {}
         self._lock = threading.Lock()
         self._alive: set[str] = set()
         self._lost: deque[tuple[str, int]] = deque()
@@ -297,8 +297,8 @@ class SimServer:
     def _take_commands(self) -> tuple[list[MPCommand], int]:
         """Fire the reflexes this tick's events name, then take the tick's commands.
 
-        The tick's events are those a spinning loop took while it waited and
-        those in the inbox now, both by :meth:`_take_events`.
+        The tick's reflexes are those a spinning loop fired while it waited and
+        those the events in the inbox now fire, both by :meth:`_fire_events`.
 
         Events first: nothing stands between a contact event and the switch it
         fires. A command without a trigger (or a hold) for the same arm in the
@@ -307,15 +307,13 @@ class SimServer:
         and that reflex is not reported.
 
         Returns the reflexes in force and when they were applied
-        (``monotonic_ns``): from there on the tick's torques follow them.
+        (``monotonic_ns``, taken once they all are): from there on the tick's
+        torques follow them. A reflex fired while the loop waited counts from
+        here too, not from its switch: no torque followed it before this tick.
         """
-        # Armed commands were checked and resolved on arrival: firing only switches.
-        self._take_events()  # what came in since the wait, after what the wait took
-        events, self._early_events = self._early_events, []
-        fired = {reflex.cmd.arm: reflex for reflex in self.reflexes.fire(events)}
-        for reflex in fired.values():
-            self.runner.switch(reflex)
+        self._fire_events()  # what came in since the wait, after what the wait fired
         applied_ns = time.monotonic_ns()
+        fired, self._fired = self._fired, {}
         self._check_commanders()
         for arm in self.arms:
             for grip in self._grip_in[arm].drain():
@@ -505,7 +503,7 @@ class SimServer:
                 if delay > 0:
                     if self.spin:
                         while time.perf_counter() < next_t:
-                            self._take_events()
+                            self._fire_events()
                             _sched_yield()
                     else:
                         time.sleep(delay)
@@ -517,21 +515,32 @@ class SimServer:
             _sched_yield()
         return self.stats()
 
-    def _take_events(self) -> None:
-        """Take (and decode) the inbox's events into those the next tick fires.
+    def _fire_events(self) -> None:
+        """Take the inbox's events and switch to the reflexes they fire, at once.
 
-        A spinning loop calls it while it waits, so the tick only fires them.
-        Measured in the loop: draining one event at the start of a tick took
-        100-230 us (the decode ~80 % of it, its code cold after the physics),
-        all of it between the event and its switch; between ticks the loop
-        only waits. Only the detectors a reflex waits on are subscribed: with
-        every detector's events, 2-4 came in together and the drain at the
-        tick took p50 0.12, max 0.38 ms (``clipfix-bench system --runs 8``,
-        scratch timing in this loop); with the skill's alone, one, and 86 %
-        of them were taken while the loop waited (33 % before).
+        The tick calls it first; a spinning loop also calls it while it waits,
+        so a switch made then costs the next tick nothing. Either way the
+        switch comes before the next tick's commands (a commander's switch in
+        that tick still wins) and reads the state the tick starts from (no
+        physics runs in between), so the physics is the same. Measured in the
+        loop (``clipfix-bench system --runs 8``, scratch timing): at the start
+        of a tick, draining one event took 100-230 us (the decode ~80 % of it,
+        cold after the physics), firing 40-100 us and switching both arms
+        70-240 us, all of it between the event and its switch. Only the
+        detectors a reflex waits on are subscribed: with every detector's
+        events, 2-4 came in together and the drain at the tick took p50 0.12,
+        max 0.38 ms; with the skill's alone, one, and 86 % were taken while
+        the loop waited (33 % before).
         """
+        events: list[ContactEvent] = []
         for inbox in self._events_in.values():
-            self._early_events.extend(inbox.drain())
+            events.extend(inbox.drain())
+        if not events:
+            return
+        # Armed commands were checked and resolved on arrival: firing only switches.
+        for reflex in self.reflexes.fire(events):
+            self.runner.switch(reflex)
+            self._fired[reflex.cmd.arm] = reflex
 
     def _listen_for(self, detector: str) -> None:
         """Take ``detector``'s events from now on (a reflex is armed on it); once per detector."""

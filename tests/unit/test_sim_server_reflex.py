@@ -83,24 +83,40 @@ def test_a_commanders_switch_in_the_same_tick_as_the_event_wins(cell) -> None:  
     assert server.reflexes.armed("left") is None and server.reflexes.armed("right") is None
 
 
-def test_an_event_taken_between_ticks_fires_at_the_next_tick_once(cell) -> None:  # type: ignore[no-untyped-def]
+def test_an_event_taken_between_ticks_switches_then_and_the_next_tick_reports_it_once(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, _, _, _, _ = cell
     bus.publisher(KEYS.estimator_event("cci"), drop=False).put(contact_event(2, [0, 1]))
+    ticks_before = server.runner.tick_count
 
-    server._take_events()  # what a spinning loop does while it waits for the tick
-    assert mp_ids(server) == [5, 5]  # taken, not yet fired: the switch belongs to the tick
-    fired, _ = server._take_commands()
+    server._fire_events()  # what a spinning loop does while it waits for the tick
+    assert mp_ids(server) == [6, 6] and server.runner.tick_count == ticks_before  # no physics ran
+    switched_ns = time.monotonic_ns()
+    fired, applied_ns = server._take_commands()
     again, _ = server._take_commands()
 
     assert {c.mp_id for c in fired} == {6} and mp_ids(server) == [6, 6]
+    assert applied_ns > switched_ns  # counted from the tick its torques first follow, not the switch
     assert again == []
+
+
+def test_a_commanders_switch_at_the_tick_still_wins_over_a_reflex_fired_in_the_wait(cell) -> None:  # type: ignore[no-untyped-def]
+    server, bus, cmd, frame, params, _ = cell
+    bus.publisher(KEYS.estimator_event("cci"), drop=False).put(contact_event(2, [0, 1]))
+    server._fire_events()
+    for sp in set_points("stretch", frame, params, commander=COMMANDER, mp_id=7):
+        if sp.arm == "left":
+            cmd["left"].put(sp)  # came in while the loop waited, taken by the tick
+
+    fired, _ = server._take_commands()
+
+    assert [c.arm for c in fired] == ["right"] and mp_ids(server) == [7, 6]
 
 
 def test_an_event_taken_early_is_not_lost_to_those_in_the_inbox_at_the_tick(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, cmd, frame, params, _ = cell
     events = bus.publisher(KEYS.estimator_event("cci"), drop=False)
     events.put(contact_event(2, [0, 1]))  # the one the reflex waits for, taken early
-    server._take_events()
+    server._fire_events()
     events.put(contact_event(3, [0, 1]))  # another attempt's, in the inbox at the tick
 
     fired, _ = server._take_commands()
@@ -112,10 +128,10 @@ def test_another_detectors_event_is_not_even_taken(cell) -> None:  # type: ignor
     server, bus, _, _, _, _ = cell
     bus.publisher(KEYS.estimator_event("fc"), drop=False).put(contact_event(2, [0, 1], detector="fc"))
 
-    server._take_events()
+    server._fire_events()
     fired, _ = server._take_commands()
 
-    assert server._early_events == [] and fired == [] and mp_ids(server) == [5, 5]
+    assert fired == [] and mp_ids(server) == [5, 5]
     assert sorted(server._events_in) == ["cci"]  # nothing armed on fc: no fc subscription
 
 
