@@ -17,7 +17,8 @@ estimator's event names it. The rules, per arm:
   contact-state sequence are the event's; each fires once.
 
 The sim fires the events of a tick first (nothing stands between an event
-and its switch), then applies the tick's commands; a commander's own switch
+and its switch; a loop that spins between ticks fires them as they come in),
+then applies the tick's commands; a commander's own switch
 that races the event (a time limit ending the MP) still wins: it replaces the
 fired set-point before any torque follows it, and the reflex is not reported.
 With real arms the same table sits in the process that runs the FCI control
@@ -28,8 +29,6 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from typing import Generic, TypeVar
-
-import numpy as np
 
 from common.messages import ContactEvent, MPCommand
 
@@ -42,8 +41,9 @@ def fires(cmd: MPCommand, event: ContactEvent) -> bool:
         bool(cmd.trigger_detector)
         and event.detector == cmd.trigger_detector
         and event.attempt == cmd.trigger_attempt
-        and event.zeta.shape == cmd.trigger_zeta.shape
-        and bool(np.array_equal(event.zeta, cmd.trigger_zeta))
+        # Lists, not np.array_equal: 0.3 instead of 2.1 us (hot), and the same
+        # for these 1-D sequences of 0 and 1 (a length differs, or an entry).
+        and event.zeta.tolist() == cmd.trigger_zeta.tolist()
     )
 
 

@@ -209,7 +209,8 @@ class ArmController:
         cmd, sp = ready.cmd, ready.setpoint
         # Of the two equivalent grasps, aim for the one nearer the hand now.
         target_rot = sp.rot
-        if np.trace(ready.flipped_rot.T @ rot_now) > np.trace(target_rot.T @ rot_now):
+        # trace(A^T R) = vdot(A, R): how near A is to the hand's orientation now.
+        if np.vdot(ready.flipped_rot, rot_now) > np.vdot(target_rot, rot_now):
             target_rot = ready.flipped_rot
         self.cmd = cmd
         self._force_obj = ready.force_obj

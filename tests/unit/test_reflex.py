@@ -52,6 +52,9 @@ def test_only_the_named_detector_attempt_and_sequence_fire() -> None:
     assert not fires(cmd, event(2, [0, 1]))  # another attempt
     assert not fires(cmd, event(3, [0, 1], detector="fc"))  # a baseline detector
     assert not fires(cmd, event(3, [0, 1, 0]))  # a later state of the same attempt
+    assert not fires(cmd, event(3, [0]))  # an earlier one
+    assert not fires(cmd, event(3, [1, 1]))  # as long, another entry
+    assert fires(cmd, event(3, [-0.0, 1]))  # type: ignore[list-item]  # values compared, not bytes
     assert not fires(command(), event(3, [0, 1]))  # no trigger: never armed
 
 
