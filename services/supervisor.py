@@ -347,7 +347,9 @@ class Supervisor:
         self.link.truth_inbox = bus.queue(
             keys.sim_truth(), maxlen=TRUTH_INBOX_DEPTH, keep_latest=True, expect=ClipTruth
         )
-        bus.subscribe(keys.estimator_events(), self.link.on_event, expect=ContactEvent)
+        # The skill's detector only: the baselines' events, which come in the same
+        # milliseconds, would be decoded here for nothing, on the estimator's CPU.
+        bus.subscribe(keys.estimator_event(DETECTOR), self.link.on_event, expect=ContactEvent)
         bus.subscribe(keys.vision_shape(), self.link.on_shape, expect=CableShape)
         bus.subscribe(keys.sim_status(), self.link.on_status, expect=SimStatus)
         self._ctx = bus.publisher(keys.supervisor_context(), express=True, drop=False)
