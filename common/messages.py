@@ -548,6 +548,9 @@ class ArmState(Message):
 
 
 DETECTORS = ("cci", "fc", "dfdt", "cusum")  # ours (CEI + CCI), the paper's two baselines, CUSUM
+# The one the clip-fixing skill acts on (CEI establishment + CCI detachment): the
+# supervisor reads it, the sim's reflexes wait on it, the estimator logs it.
+SKILL_DETECTOR = "cci"
 
 
 @message("mp_command")

@@ -27,6 +27,7 @@ from common.errors import ClipFixError
 from common.keys import Keys
 from common.messages import (
     MP_PHASES,
+    SKILL_DETECTOR,
     ArmState,
     ContactEvent,
     EstimatorStatus,
@@ -121,12 +122,12 @@ class EstimatorNode:
             self._event_seq += 1
             event = contact_event_of(self.core, t, d, state, self._event_seq, time.monotonic_ns())
             self._pub_evt[d].put(event)
-            if event.detector == "cci":
+            if event.detector == SKILL_DETECTOR:
                 logger.info(
                     "attempt %d %s: zeta %s at t=%.3f s",
                     t.attempt,
                     t.fixture,
-                    list(self.core.zeta("cci")),
+                    list(self.core.zeta(SKILL_DETECTOR)),
                     t.stamp_ns * 1e-9,
                 )
         self._pub_ind.put(indicators_of(t, out, time.monotonic_ns()))

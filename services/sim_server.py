@@ -41,6 +41,7 @@ from common.cli import add_log_level, freeze_gc, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import (
+    SKILL_DETECTOR,
     ArmState,
     CableShape,
     ClipTruth,
@@ -70,10 +71,10 @@ REANCHOR_AFTER_S = 0.02
 STATS_WINDOW_TICKS = 60_000
 STATUS_PERIOD_S = 1.0
 INBOX_DEPTH = 256
-# The detectors whose events the sim takes from the start: the skill's
-# (services.supervisor.DETECTOR), so that no subscription is still on its way
-# when its first event comes. A reflex armed on another adds that one then.
-EVENTS_FROM_START = ("cci",)
+# The detectors whose events the sim takes from the start: the skill's, so that
+# no subscription is still on its way when its first event comes. A reflex
+# armed on another adds that one then.
+EVENTS_FROM_START = (SKILL_DETECTOR,)
 PR_SET_TIMERSLACK = 29
 # Off by default: on a 2-core machine a SCHED_FIFO sim loop improves its own
 # p99 tick period a little (1.06 vs 1.19 ms measured) but stretches the

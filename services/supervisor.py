@@ -48,6 +48,7 @@ from common.errors import ClipFixError
 from common.frames import insertion_axis, quat_to_mat
 from common.keys import Keys
 from common.messages import (
+    SKILL_DETECTOR,
     ArmState,
     CableShape,
     ClipTruth,
@@ -87,7 +88,7 @@ from sim.scene import Scene, load_scene
 logger = logging.getLogger("clipfix.supervisor")
 
 COMMANDER = "supervisor"
-DETECTOR = "cci"  # the estimator's detector the skill reads (CEI establishment + CCI detachment)
+DETECTOR = SKILL_DETECTOR  # the estimator's detector the skill reads
 START_TIMEOUT_S = 60.0
 APPROACH_SETTLE_S = 0.4
 STRETCH_S = 0.3
