@@ -687,7 +687,7 @@ class Indicators(Message):
     f_c_raw_n: float  # both arms' O_F_ext_hat_K along the insertion axis, summed [N]
     f_c_n: float  # the same after the causal Bartlett window [N]
     f_push_n: float  # both arms' applied feed-forward along the insertion axis [N]
-    rho_e: float  # CEI f_c / f_push (0 when f_push is ~0) [-]
+    rho_e: float  # CEI f_c / f_push; in the contact MP f_c counts from its first tick (0 if f_push ~0) [-]
     rho_c: float  # CCI d f_c / d f_push over the stride (0 when not valid) [-]
     rho_c_valid: bool  # d f_push over the stride was large enough to divide by
     mu: float  # cumulative mean of rho_c up to the previous valid sample [-]

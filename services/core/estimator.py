@@ -18,7 +18,14 @@ How the indicators are taken from sampled, noisy data
   with the first sample (no start-up transient towards 0).
 - **CEI** ``rho_e = f_c / f_push``, 0 while ``f_push < min_push_n``; the push is
   smoothed by the same window as the force, so both carry the same delay.
-  Establishment (state 0 -> 1) in the contact MP when ``rho_e > E``.
+  Establishment (state 0 -> 1) in the contact MP when ``rho_e > E``. In the
+  contact MP ``f_c`` is counted from its value at the MP's first tick (the
+  *tare* ``f_c0``, the smoothed force of the window before the push): the
+  paper's CEI assumes ``f_c ~ 0`` before contact, but the arms' estimate
+  carries an offset (a real Franka's ``O_F_ext_hat_K`` drifts by a few N, and
+  on the route the cable's pull from the clip fixed last reads as +-1.2 N
+  along y). An offset of ``E`` times the first millisecond's smoothed push
+  (~1 N) set the CEI above ``E`` before the hands had moved.
 - **CCI** ``rho_c = d f_c / d f_push`` as a difference quotient over a stride of
   ``stride_s`` (default: one window) of the *smoothed* force and the applied
   push: the noise of a 1 ms difference would swamp the quotient. A quotient is
@@ -382,6 +389,7 @@ class ContactEstimator:
         self._gm = 0.0
         self._fc_armed = False
         self._quasi_static = False
+        self._f_c0 = 0.0  # the contact MP's tare: f_c at its first tick
         self.seqs = [_Sequence(c.max_transitions) for _ in DETECTORS]
         self._state = [0, 0, 0, 0]  # last entry of each detector's zeta (mirrors seqs)
         self.mp_id: int | None = None
@@ -415,7 +423,8 @@ class ContactEstimator:
             for s in self.seqs:
                 s.restart(t_ns)
             self._state = [0, 0, 0, 0]
-        if mp_id != self.mp_id:
+        tare = mp_id != self.mp_id
+        if tare:
             self.mp_id = mp_id
             self._restart_tests(self._warm)
             self._hist_n = 0
@@ -423,6 +432,8 @@ class ContactEstimator:
             self._quasi_static = False
             self._qs_run = 0
         f_c = self._smooth.push(f_c_raw)
+        if tare:
+            self._f_c0 = f_c if phase == Phase.CONTACT else 0.0
         f_push_s = self._smooth_push.push(f_push)
         # Stride history of the smoothed force and the push (ring of k + 1).
         k = self._k
@@ -435,7 +446,7 @@ class ContactEstimator:
             self._hist_n += 1
         full = self._hist_n > k
         # Both smoothed: a raw push would run 25 ms ahead of f_c on a fast rise.
-        rho_e = f_c / f_push_s if f_push_s >= c.min_push_n else 0.0
+        rho_e = (f_c - self._f_c0) / f_push_s if f_push_s >= c.min_push_n else 0.0
         rho_c = 0.0
         dfdt = 0.0
         valid = False

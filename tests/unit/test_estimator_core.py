@@ -384,7 +384,8 @@ def test_cei_establishes_only_when_the_contact_force_exceeds_e_times_the_push(
     ratio: float, established: bool
 ) -> None:
     assert (ratio > EstimatorConfig().E) == established
-    est, outs = run(contact_mp_only(make_trace(contact_ratio=ratio)))
+    # After a stretch, as on the cell: the CEI counts the force from the contact MP's first tick.
+    est, outs = run(with_offset(contact_mp_only(make_trace(contact_ratio=ratio)), 0.0))
     assert est.zeta() == ((0, 1) if established else (0,))
     settled = np.array([o.rho_e for o in outs[-100:]])
     assert abs(settled.mean() - ratio) < RHO_E_TOL
@@ -395,6 +396,55 @@ def test_pure_noise_never_establishes_and_every_zeta_stays_zero_through_the_inse
     est, outs = run(trace)
     assert all(est.zeta(d) == (0,) for d in DETECTORS)
     assert all(o.states == (0, 0, 0, 0) and not o.events for o in outs)
+
+
+STRETCH_MP = 1
+STRETCH_S = 0.3  # the stretch MP before the contact: no push along y [s]
+
+
+def with_offset(trace: Trace, offset_n: float) -> Trace:
+    """``trace`` with a stretch MP before it and a constant offset on the measured force throughout.
+
+    On the route the cable's pull from the clip fixed last reads as +-1.2 N along
+    the next fixture's insertion axis (measured at P2-P4 of the Table III board).
+    """
+    n = round(STRETCH_S / DT_S)
+    noise = np.random.default_rng(SEED + 1).normal(0.0, NOISE_N, n)
+    return dataclasses.replace(
+        trace,
+        f_c_raw=np.concatenate([offset_n + noise, trace.f_c_raw + offset_n]),
+        f_push=np.concatenate([np.zeros(n), trace.f_push]),
+        phase=[Phase.OTHER] * n + list(trace.phase),
+        mp_id=[STRETCH_MP] * n + list(trace.mp_id),
+        attempt=[ATTEMPT] * n + list(trace.attempt),
+        insertion_start=trace.insertion_start + n,
+    )
+
+
+@pytest.mark.parametrize("offset_n", [-1.2, 1.2, 3.0])
+def test_an_offset_of_the_measured_force_neither_establishes_early_nor_changes_the_attempt(
+    offset_n: float,
+) -> None:
+    base = make_trace(snap_t_s=SNAP_T_S)
+    trace = with_offset(base, offset_n)
+    est, outs = run(trace)
+    contact_start = trace.insertion_start - round(CONTACT_S / DT_S)
+    first = next(i for i, o in enumerate(outs) if o.events)
+    # Not in the free motion before the cable reaches the clip (the offset alone
+    # is ~E times the push's first smoothed millisecond: rho_e was > 1 there).
+    delay_s = (first - trace.insertion_start) * DT_S - base.marks_s["reach_E"]
+    assert first > contact_start and 0.0 <= delay_s <= ESTABLISH_WITHIN_S, (
+        f"established {delay_s * 1e3:.1f} ms after f_c reached E f_push"
+    )
+    free = outs[contact_start : contact_start + round(CONTACT_APPROACH_S / DT_S)]
+    assert max(abs(o.rho_e) for o in free) < 1.0 - EstimatorConfig().E
+    assert est.zeta() == (0, 1, 0)
+
+
+def test_a_contact_below_e_stays_unestablished_on_top_of_an_offset() -> None:
+    # 0.7 x 6 N + 1.2 N is 0.9 x the push: established if the offset counted.
+    est, _ = run(with_offset(contact_mp_only(make_trace(contact_ratio=0.7)), 1.2))
+    assert est.zeta() == (0,)
 
 
 def test_a_missed_contact_stays_zero_even_if_the_insertion_then_loads_the_clip() -> None:
@@ -783,10 +833,11 @@ def _timed_blocks(est: ContactEstimator, start: int, n: int, noise: Sequence[flo
 
 def test_per_sample_work_and_state_do_not_grow_with_the_run_length() -> None:
     est = ContactEstimator()
-    for i in range(500):  # establish contact first, so that every test runs
-        est.update(
-            T0_NS - (500 - i) * DT_NS, F_PUSH_CONTACT_N, F_PUSH_CONTACT_N, Phase.CONTACT, CONTACT_MP, ATTEMPT
+    for i in range(600):  # establish contact first (after a stretch: the CEI's tare), so that every test runs
+        f_c, phase, mp = (
+            (0.0, Phase.OTHER, STRETCH_MP) if i < 100 else (F_PUSH_CONTACT_N, Phase.CONTACT, CONTACT_MP)
         )
+        est.update(T0_NS - (600 - i) * DT_NS, f_c, F_PUSH_CONTACT_N * (i >= 100), phase, mp, ATTEMPT)
     assert est.zeta() == (0, 1)
     noise = np.random.default_rng(SEED).normal(0.0, NOISE_N, 65_537).tolist()
     _timed_blocks(est, 0, EARLY_FROM, noise)
@@ -806,7 +857,7 @@ def test_per_sample_work_and_state_do_not_grow_with_the_run_length() -> None:
     for d in DETECTORS:
         assert len(est.zeta(d)) <= est.config.max_transitions
     assert late < COST_GROWTH_MAX * early, f"{late * 1e6:.2f} us/sample late vs {early * 1e6:.2f} early"
-    assert est.ticks == 500 + LONG_SAMPLES
+    assert est.ticks == 600 + LONG_SAMPLES
 
 
 # =========================================================================== configuration
