@@ -67,8 +67,10 @@ from services.core.supervisor import (
     Outcome,
     Ranges,
     ResampleRule,
+    cable_y_at_clip,
     passed_clip,
     sample,
+    seen_in_pocket,
     update,
 )
 from services.core.tracking import (
@@ -116,6 +118,13 @@ TRACK_ARRIVE_S = 2.0  # wait at most this long for a hand to reach its last set-
 CABLE_SETTLE_S = 0.5  # after the master's travel, before reading the shape
 GRIP_S = 0.1  # gripper closing/opening time
 SHAPE_MAX_AGE_S = 0.5
+# The detachment's check by vision: frames observed from VISION_SETTLE_S after the
+# switch to "fixed" (the cable has come to rest), at least VISION_MIN_FRAMES of
+# them (30 Hz), waited for at most VISION_WAIT_S past the fixed MP.
+VISION_SETTLE_S = 0.1
+VISION_MIN_FRAMES = 4
+VISION_WAIT_S = 0.5
+SHAPES_KEPT = 64  # vision frames the link holds (2 s at 30 Hz)
 FORCE_TOUCH_N = 1.0  # truth: the cable touched a clip harder than this
 DEFAULT_RANGES = Ranges(h_lo_m=-0.002, h_hi_m=0.002, F_lo_n=15.0, F_hi_n=20.0)
 NOMINAL = SkillParams()  # the baseline's fixed parameters: height 0, F_push 20 N
@@ -142,6 +151,7 @@ class Link:
     states: dict[str, ArmState] = field(default_factory=dict)
     zeta_by_attempt: dict[int, tuple[int, ...]] = field(default_factory=dict)
     shape: CableShape | None = None
+    shapes: deque[CableShape] = field(default_factory=lambda: deque(maxlen=SHAPES_KEPT))
     truth: ClipTruth | None = None
     watch_clip: str = ""
     seen: dict[str, bool] = field(default_factory=dict)  # truth flags of watch_clip since reset
@@ -177,6 +187,12 @@ class Link:
     def on_shape(self, m: CableShape) -> None:
         with self.lock:
             self.shape = m
+            self.shapes.append(m)
+
+    def shapes_since(self, t_s: float) -> list[CableShape]:
+        """The vision frames observed at sim time ``t_s`` or later, oldest first."""
+        with self.lock:
+            return [m for m in self.shapes if m.stamp_ns * 1e-9 >= t_s]
 
     def on_truth(self, m: ClipTruth) -> None:
         with self.lock:
@@ -286,6 +302,8 @@ class FixtureResult:
                     "insertion_travel_mm": round(a.insertion_travel_m * 1e3, 2),
                     "vertical_ratio": round(a.vertical_ratio, 4),
                     "passed_clip": a.passed_clip,
+                    "vision_y_mm": None if a.vision_y_m is None else round(a.vision_y_m * 1e3, 2),
+                    "seen_in_pocket": a.seen_in_pocket,
                 }
                 for a in self.attempts
             ],
@@ -529,6 +547,7 @@ class Supervisor:
         travel = 0.0
         ratio = 0.0
         passed = False
+        t_fixed: float | None = None  # sim time of the reflex to "fixed" (a detachment)
         if self._switched("pause", pause, n):
             t0 = self.link.sim_time()
             self._until(
@@ -553,6 +572,7 @@ class Supervisor:
             if not self._switched("fixed", fixed, n):
                 self._fixed(p, n)
             else:
+                t_fixed = self.link.sim_time()
                 hold_y = self._mean_y()
                 spec = self.scene.fixture(self.frame.name).spec
                 radius = self.scene.cable.cable.radius_m
@@ -567,12 +587,50 @@ class Supervisor:
         self._wait(FIXED_S)
         zeta = self.link.zeta(n)
         self._set(zeta=zeta)
+        vision_y, in_pocket = (None, None) if t_fixed is None or passed else self._check_by_vision(t_fixed)
         a = Attempt(
-            height_m, F_push_n, zeta, insertion_travel_m=travel, vertical_ratio=ratio, passed_clip=passed
-        )
+            height_m, F_push_n, zeta, insertion_travel_m=travel, vertical_ratio=ratio, passed_clip=passed,
+            vision_y_m=vision_y, seen_in_pocket=in_pocket,
+        )  # fmt: skip
         if a.outcome != Outcome.SUCCESS:
             self._retreat(p, n, over=a.passed_clip)
         return a
+
+    def _check_by_vision(self, since_s: float) -> tuple[float | None, bool | None]:
+        """After a detachment: where vision sees the cable cross the clip, and whether in its pocket.
+
+        Takes the frames observed from ``VISION_SETTLE_S`` after the switch,
+        waiting for ``VISION_MIN_FRAMES`` of them; (None, None) when vision is
+        silent (no fresh shape: a cell run without the vision stub).
+        """
+        fresh = self.link.shape is not None and (
+            self.link.sim_time() - self.link.shape.stamp_ns * 1e-9 < SHAPE_MAX_AGE_S
+        )
+        if not fresh:
+            logger.info("vision: no recent shape, the detachment stands on zeta alone")
+            return None, None
+        t0 = since_s + VISION_SETTLE_S
+        self._until(lambda: len(self.link.shapes_since(t0)) >= VISION_MIN_FRAMES, VISION_WAIT_S)
+        rot = quat_to_mat(self.frame.quat_wxyz)
+        pos = np.asarray(self.frame.pos_m)
+        ys = [
+            y
+            for m in self.link.shapes_since(t0)
+            if (y := cable_y_at_clip((m.points - pos) @ rot)) is not None
+        ]
+        if len(ys) < VISION_MIN_FRAMES:
+            logger.info(
+                "vision: %d frame(s) cross the clip, too few: the detachment stands on zeta alone", len(ys)
+            )
+            return None, None
+        y = float(np.median(ys))
+        spec = self.scene.fixture(self.frame.name).spec
+        ok = seen_in_pocket(y, spec.rear_wall_y_m, self.scene.cable.cable.radius_m)
+        logger.info(
+            "vision: the cable crosses the clip at y = %+.1f mm (median of %d frames): %s", y * 1e3, len(ys),
+            "in the pocket" if ok else "NOT in the pocket, a false detachment",
+        )  # fmt: skip
+        return y, ok
 
     def baseline_attempt(self, n: int) -> Attempt:
         """The prior skill: velocity-ended contact, scheduled push, nominal parameters."""
@@ -787,7 +845,8 @@ def format_table(result: dict) -> str:
     ]
     for f in result.get("fixtures", []):
         per = "; ".join(
-            f"{a['zeta'] or '-'} ({a['height_mm']:+.1f} mm, {a['F_push_n']:.1f} N)"
+            f"{a['zeta'] or '-'} ({a['height_mm']:+.1f} mm, {a['F_push_n']:.1f} N"
+            + (", vision: not in pocket)" if a.get("seen_in_pocket") is False else ")")
             for a in f.get("attempts", [])
         )
         rows.append(

@@ -19,6 +19,19 @@ hands pass over a clip and the cable drags through the clip fixed last: a
 contact and a release, but not this clip's. Measured: true detachments come
 with the hands 5-14 mm short of the wall, this one 27 mm past it.)
 
+A detachment is also checked against the vision shape (``cable_y_at_clip``):
+where the cable's centre line crosses the clip's mid-plane ``x = 0`` over the
+fixed MP, the cable must lie in the pocket, past the throat by half its radius
+and short of the rear wall. Vision sees x and y as designed (a fixture's δz
+moves z alone), so this needs no height. When it does not (the force dropped,
+but not because the cable went in: seen on the route, 1-2 fixtures in 20 at
+P2/P3, the cable blocked at the base after all), the attempt is a *false
+detachment*, re-sampled as an entry blockage. Measured on recorded routes
+(δz +5 and +10 mm, 44 fixed MPs): the median over the fixed MP's frames was
++7.2..+13.7 mm with the cable in the pocket, -3.1..-6.0 mm with it in front of
+the clip (single frames: +4.3 mm at least, +0.4 mm at most), against 2 mm
+vision noise. Without vision (no fresh shape) zeta decides alone.
+
 Re-sampling (Algorithm 1's ``SampleParam``): the hand height ``x_h^z`` and
 ``F_push`` are drawn from uniform ranges with a seeded generator; after each
 failed attempt the ranges move by the anomaly:
@@ -41,7 +54,8 @@ failed attempt the ranges move by the anomaly:
   missed (``h + step + min_width > h_miss - step``) was a stop from above, on
   the far end of a finger (U1 and C1 show one 4-6 mm too high): the range
   moves below the blockage instead;
-- overforce: the force range's top moves to ``F - step_f``.
+- overforce: the force range's top moves to ``F - step_f``;
+- false detachment: as an entry blockage (the cable stayed in front of the clip).
 """
 
 from __future__ import annotations
@@ -55,11 +69,42 @@ import numpy as np
 from common.errors import ConfigError
 
 PASSED_CLIP_MARGIN_M = 0.005
+# The cable is in the pocket when its centre is past the throat by this share of
+# its radius (the sim's ground truth tests the same along y) [-].
+POCKET_ENTRY_FRACTION = 0.5
 
 
 def passed_clip(hands_y_m: float, rear_wall_y_m: float, cable_radius_m: float) -> bool:
     """Were the hands (object-frame y) past the clip's rear wall, so the cable cannot be in it?"""
     return hands_y_m > rear_wall_y_m + cable_radius_m + PASSED_CLIP_MARGIN_M
+
+
+def cable_y_at_clip(points_obj: np.ndarray) -> float | None:
+    """Where the cable's centre line crosses the clip's mid-plane x = 0: its y there [m].
+
+    Args:
+        points_obj: (N, 3) the cable's ordered points in the clip's object frame
+            (x along the cable, y the insertion axis, origin at the throat).
+
+    Returns the crossing nearest the throat (in y and z) when the line crosses
+    more than once, None when it does not cross or the points are not finite.
+    """
+    p = np.asarray(points_obj, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3 or len(p) < 2 or not np.isfinite(p).all():
+        return None
+    x = p[:, 0]
+    i = np.flatnonzero((x[:-1] <= 0.0) != (x[1:] <= 0.0))
+    if not i.size:
+        return None
+    w = (-x[i] / (x[i + 1] - x[i]))[:, None]
+    cross = p[i] + w * (p[i + 1] - p[i])
+    best = int(np.argmin(np.hypot(cross[:, 1], cross[:, 2])))
+    return float(cross[best, 1])
+
+
+def seen_in_pocket(y_m: float, rear_wall_y_m: float, cable_radius_m: float) -> bool:
+    """Whether a cable crossing the clip's mid-plane at ``y_m`` lies in its pocket."""
+    return POCKET_ENTRY_FRACTION * cable_radius_m < y_m < rear_wall_y_m
 
 
 class MP(StrEnum):
@@ -143,6 +188,7 @@ class Outcome(StrEnum):
     MISSED_CONTACT = "missed contact"
     ENTRY_BLOCKAGE = "entry blockage"
     OVERFORCE = "overforce"
+    FALSE_DETACHMENT = "false detachment"  # zeta* but vision sees the cable out of the pocket
     UNEXPECTED = "unexpected"
 
 
@@ -207,13 +253,19 @@ class Attempt:
     insertion_travel_m: float = 0.0  # hands' travel along y during the insertion MP
     vertical_ratio: float = 0.0  # |f_z / f_c| of the arms' estimate at the end of the insertion
     passed_clip: bool = False  # the hands were past the clip's rear wall at the detachment
+    vision_y_m: float | None = None  # median cable y at the clip's mid-plane over the fixed MP
+    seen_in_pocket: bool | None = None  # vision's verdict on that y; None: no vision
 
     @property
     def outcome(self) -> Outcome:
-        """The diagnosis of zeta; a detachment with the hands past the clip is a miss."""
+        """The diagnosis of zeta; a detachment with the hands past the clip is a miss,
+        one with the cable seen out of the pocket a false detachment."""
         if self.passed_clip:
             return Outcome.MISSED_CONTACT
-        return diagnose(self.zeta)
+        o = diagnose(self.zeta)
+        if o == Outcome.SUCCESS and self.seen_in_pocket is False:
+            return Outcome.FALSE_DETACHMENT
+        return o
 
 
 def sample(r: Ranges, rng: np.random.Generator) -> tuple[float, float]:
@@ -230,7 +282,7 @@ def update(r: Ranges, a: Attempt, rule: ResampleRule) -> Ranges:
         if hi - r.h_lo_m < rule.min_width_m:
             lo = hi - rule.shift_m
         return replace(r, h_lo_m=lo, h_hi_m=hi, h_miss_m=min(r.h_miss_m, a.height_m))
-    if o == Outcome.ENTRY_BLOCKAGE:
+    if o in (Outcome.ENTRY_BLOCKAGE, Outcome.FALSE_DETACHMENT):  # the cable stayed in front
         if a.F_push_n >= rule.strong_push_n or abs(a.vertical_ratio) >= rule.base_vertical_ratio:
             lo = a.height_m + rule.step_m
             if lo + rule.min_width_m > r.h_miss_m - rule.step_m:

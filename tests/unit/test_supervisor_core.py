@@ -16,11 +16,13 @@ from services.core.supervisor import (
     Outcome,
     Ranges,
     ResampleRule,
+    cable_y_at_clip,
     diagnose,
     limit_event,
     next_mp,
     passed_clip,
     sample,
+    seen_in_pocket,
     update,
 )
 
@@ -173,6 +175,54 @@ def test_a_detachment_with_the_hands_past_the_clip_is_a_missed_contact() -> None
     a = Attempt(0.0, 18.0, (0, 1, 0), passed_clip=True)
     assert a.outcome is Outcome.MISSED_CONTACT
     assert update(START, a, RULE).h_hi_m < START.h_hi_m  # and the height goes down, as after a miss
+
+
+def cable(y_m: float, *, z_m: float = 0.0, n: int = 9, spacing_m: float = 0.015) -> np.ndarray:
+    """A straight cable along the clip's x axis at (y, z), points spaced as the scene's 32 segments."""
+    x = (np.arange(n) - (n - 1) / 2 + 0.3) * spacing_m  # no point on x = 0 itself
+    return np.column_stack([x, np.full(n, y_m), np.full(n, z_m)])
+
+
+def test_the_cable_is_read_where_it_crosses_the_clips_mid_plane() -> None:
+    assert cable_y_at_clip(cable(0.009)) == pytest.approx(0.009)
+    assert cable_y_at_clip(cable(-0.004)[::-1]) == pytest.approx(-0.004)  # either direction
+    # A tilted segment: the line's y at x = 0, not a point's.
+    tilted = np.array([[-0.01, -0.002, 0.0], [0.02, 0.004, 0.0]])
+    assert cable_y_at_clip(tilted) == pytest.approx(0.0)
+    # Two crossings (the free tail loops back far behind): the one at the throat.
+    loop = np.vstack([cable(0.008), cable(0.20)[::-1]])
+    assert cable_y_at_clip(loop) == pytest.approx(0.008)
+    assert cable_y_at_clip(cable(0.008) + [0.2, 0.0, 0.0]) is None  # the cable is beside the clip
+    assert cable_y_at_clip(np.array([[np.nan, 0.0, 0.0], [0.01, 0.0, 0.0]])) is None
+    assert cable_y_at_clip(np.zeros((1, 3))) is None
+    assert cable_y_at_clip(np.zeros((4, 2))) is None
+
+
+def test_the_pocket_lies_past_the_throat_by_half_a_radius_and_short_of_the_rear_wall() -> None:
+    wall, r = 0.022, 0.004
+    # Medians measured on recorded routes: +7.2..+13.7 mm in the pocket, -3.1..-6.0 mm in front.
+    for y in (0.0072, 0.0137, 0.0021):
+        assert seen_in_pocket(y, wall, r)
+    for y in (-0.0031, -0.006, 0.0019, 0.0, wall, 0.030):
+        assert not seen_in_pocket(y, wall, r)
+
+
+def test_a_detachment_vision_sees_out_of_the_pocket_is_a_false_one_resampled_as_a_blockage() -> None:
+    seen = Attempt(0.0, 18.0, (0, 1, 0), vision_y_m=0.009, seen_in_pocket=True)
+    blind = Attempt(0.0, 18.0, (0, 1, 0))  # no vision: zeta alone
+    false = Attempt(0.0, 18.0, (0, 1, 0), vision_y_m=-0.004, seen_in_pocket=False)
+    assert seen.outcome is Outcome.SUCCESS and blind.outcome is Outcome.SUCCESS
+    assert false.outcome is Outcome.FALSE_DETACHMENT
+    # F_push >= strong_push: the height was at fault, as after the blockage it was.
+    blocked = Attempt(0.0, 18.0, (0, 1))
+    assert update(START, false, RULE) == update(START, blocked, RULE) != START
+    # Vision judges only a detachment: a blockage stays a blockage whatever it saw.
+    assert Attempt(0.0, 18.0, (0, 1), seen_in_pocket=False).outcome is Outcome.ENTRY_BLOCKAGE
+    # A detachment past the clip is a miss before vision is asked.
+    assert (
+        Attempt(0.0, 18.0, (0, 1, 0), passed_clip=True, seen_in_pocket=False).outcome
+        is Outcome.MISSED_CONTACT
+    )
 
 
 def scripted_u_clip(dz_m: float, h_m: float, f_n: float) -> Attempt:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.messages import ArmState, ClipTruth, ContactEvent
+from common.messages import ArmState, CableShape, ClipTruth, ContactEvent
 from services.core.supervisor import Attempt
-from services.supervisor import FixtureResult, Link, format_table, result_json
+from services.supervisor import SHAPES_KEPT, FixtureResult, Link, format_table, result_json
 
 
 def event(attempt: int, zeta: list[int], detector: str = "cci") -> ContactEvent:
@@ -82,4 +82,33 @@ def test_the_report_lists_every_iteration_and_succeeds_only_if_all_fixtures_do()
     text = format_table(r)
     assert "[0] (+1.0 mm, 18.0 N); [0, 1, 0] (-4.0 mm, 18.0 N)" in text
     assert "1/2 fixtures succeeded" in text
+    vetoed = FixtureResult(
+        "P3", "C3", [Attempt(0.0, 18.0, (0, 1, 0), vision_y_m=-0.0042, seen_in_pocket=False)], "failed", ""
+    )
+    f = result_json([vetoed], mode="estimation", scene="t", seed=1, route=["P3"])["fixtures"][0]["attempts"][
+        0
+    ]
+    assert (f["diagnosis"], f["vision_y_mm"], f["seen_in_pocket"]) == ("false detachment", -4.2, False)
+    assert "[0, 1, 0] (+0.0 mm, 18.0 N, vision: not in pocket)" in format_table(
+        result_json([vetoed], mode="estimation", scene="t", seed=1, route=["P3"])
+    )
     assert result_json([ok], mode="estimation", scene="t", seed=1, route=["P1", "P2"])["success"] is False
+
+
+def test_the_link_keeps_the_recent_vision_frames_and_returns_those_since_a_time() -> None:
+    link = Link()
+    for i in range(SHAPES_KEPT + 10):  # 30 Hz frames, 33.3 ms apart
+        link.on_shape(
+            CableShape(
+                stamp_ns=i * 33_333_333,
+                seq=i,
+                source="vision",
+                points_m=np.zeros(6),
+                noise_m=0.002,
+                wall_ns=0,
+            )
+        )
+    assert link.shape is not None and link.shape.seq == SHAPES_KEPT + 9
+    assert len(link.shapes_since(0.0)) == SHAPES_KEPT  # bounded: the oldest went first
+    since = link.shapes_since((SHAPES_KEPT + 6) * 0.0333334)
+    assert [m.seq for m in since] == [SHAPES_KEPT + 7, SHAPES_KEPT + 8, SHAPES_KEPT + 9]
