@@ -35,8 +35,20 @@ def scene_with_dz(dz_m: float) -> str:
 
 
 def _attempt(a: dict[str, Any]) -> list[Any]:
-    """One iteration, short: zeta, height [mm], F_push [N], |f_z / f_c|."""
-    return [a["zeta"], a["height_mm"], a["F_push_n"], a["vertical_ratio"]]
+    """One iteration, short: zeta, height [mm], F_push [N], |f_z / f_c|, vision's cable y at the
+    clip [mm] and whether that is in the pocket (both None without a vision check)."""
+    keys = ("zeta", "height_mm", "F_push_n", "vertical_ratio")
+    return [a[k] for k in keys] + [a.get("vision_y_mm"), a.get("seen_in_pocket")]
+
+
+def tally(fixtures: list[dict[str, Any]]) -> dict[str, int]:
+    """Successes the physics denies (truth not "in pocket"), and detachments vision refused."""
+    return {
+        "false_successes": sum(
+            1 for f in fixtures if f["outcome"] == "success" and f["truth"] != "in pocket"
+        ),
+        "vetoed_by_vision": sum(1 for f in fixtures for a in f["attempts"] if len(a) > 5 and a[5] is False),
+    }
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -73,6 +85,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "expected_fixtures": expected,
         "successes": len(ok),
         "mean_iterations": round(mean_iter, 2),
+        **tally(fixtures),
         "target_mean_iterations": TARGET_MEAN_ITERATIONS,
         "pass": len(ok) == expected and mean_iter <= TARGET_MEAN_ITERATIONS,
     }

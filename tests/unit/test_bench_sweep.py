@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from services.bench_sweep import scene_with_dz
+from services.bench_sweep import scene_with_dz, tally
 from sim.scene import Scene, load_scene
 
 
@@ -20,3 +20,25 @@ def test_every_fixture_gets_the_offset_and_nothing_else_changes(tmp_path: Path, 
         (f.name, f.clip, f.xy_m, f.yaw_deg) for f in default.fixtures
     ]
     assert scene.cable == default.cable and scene.board == default.board
+
+
+def test_the_tally_counts_successes_the_physics_denies_and_detachments_vision_refused() -> None:
+    fixtures = [
+        {"outcome": "success", "truth": "in pocket", "attempts": [[[0, 1, 0], 0.0, 18.0, 0.0, 9.1, True]]},
+        {
+            "outcome": "success",
+            "truth": "blocked at the base",
+            "attempts": [[[0, 1, 0], 0.4, 18.6, 0.0, None, None]],
+        },
+        {
+            "outcome": "success",
+            "truth": "in pocket",
+            "attempts": [[[0, 1, 0], 0.4, 18.6, 0.0, -4.2, False], [[0, 1, 0], 4.4, 18.6, 0.0, 8.8, True]],
+        },
+        {
+            "outcome": "failed after 8 iterations",
+            "truth": "left the pocket",
+            "attempts": [[[0], 1.0, 15.0, 0.0]],
+        },
+    ]
+    assert tally(fixtures) == {"false_successes": 1, "vetoed_by_vision": 1}
