@@ -36,18 +36,23 @@ def scene_with_dz(dz_m: float) -> str:
 
 def _attempt(a: dict[str, Any]) -> list[Any]:
     """One iteration, short: zeta, height [mm], F_push [N], |f_z / f_c|, vision's cable y at the
-    clip [mm] and whether that is in the pocket (both None without a vision check)."""
+    clip [mm] and where that is: "in front", "in the pocket", "behind" (None without a check)."""
     keys = ("zeta", "height_mm", "F_push_n", "vertical_ratio")
-    return [a[k] for k in keys] + [a.get("vision_y_mm"), a.get("seen_in_pocket")]
+    return [a[k] for k in keys] + [a.get("vision_y_mm"), a.get("seen")]
 
 
 def tally(fixtures: list[dict[str, Any]]) -> dict[str, int]:
-    """Successes the physics denies (truth not "in pocket"), and detachments vision refused."""
+    """Successes the physics denies (truth not "in pocket"), and detachments vision saw out of the pocket."""
     return {
         "false_successes": sum(
             1 for f in fixtures if f["outcome"] == "success" and f["truth"] != "in pocket"
         ),
-        "vetoed_by_vision": sum(1 for f in fixtures for a in f["attempts"] if len(a) > 5 and a[5] is False),
+        "vetoed_by_vision": sum(
+            1
+            for f in fixtures
+            for a in f["attempts"]
+            if a[0] == [0, 1, 0] and len(a) > 5 and a[5] in ("in front", "behind")
+        ),
     }
 
 

@@ -67,11 +67,12 @@ from services.core.supervisor import (
     Outcome,
     Ranges,
     ResampleRule,
+    Seen,
     cable_y_at_clip,
     passed_clip,
     sample,
-    seen_in_pocket,
     update,
+    where_seen,
 )
 from services.core.tracking import (
     Frame,
@@ -303,7 +304,7 @@ class FixtureResult:
                     "vertical_ratio": round(a.vertical_ratio, 4),
                     "passed_clip": a.passed_clip,
                     "vision_y_mm": None if a.vision_y_m is None else round(a.vision_y_m * 1e3, 2),
-                    "seen_in_pocket": a.seen_in_pocket,
+                    "seen": None if a.seen is None else a.seen.value,
                 }
                 for a in self.attempts
             ],
@@ -587,17 +588,17 @@ class Supervisor:
         self._wait(FIXED_S)
         zeta = self.link.zeta(n)
         self._set(zeta=zeta)
-        vision_y, in_pocket = (None, None) if t_fixed is None or passed else self._check_by_vision(t_fixed)
+        vision_y, seen = (None, None) if t_fixed is None or passed else self._check_by_vision(t_fixed)
         a = Attempt(
             height_m, F_push_n, zeta, insertion_travel_m=travel, vertical_ratio=ratio, passed_clip=passed,
-            vision_y_m=vision_y, seen_in_pocket=in_pocket,
+            vision_y_m=vision_y, seen=seen,
         )  # fmt: skip
         if a.outcome != Outcome.SUCCESS:
             self._retreat(p, n, over=a.passed_clip)
         return a
 
-    def _check_by_vision(self, since_s: float) -> tuple[float | None, bool | None]:
-        """After a detachment: where vision sees the cable cross the clip, and whether in its pocket.
+    def _check_by_vision(self, since_s: float) -> tuple[float | None, Seen | None]:
+        """After a detachment: where vision sees the cable cross the clip (y), and what that is.
 
         Takes the frames observed from ``VISION_SETTLE_S`` after the switch,
         waiting for ``VISION_MIN_FRAMES`` of them; (None, None) when vision is
@@ -625,12 +626,12 @@ class Supervisor:
             return None, None
         y = float(np.median(ys))
         spec = self.scene.fixture(self.frame.name).spec
-        ok = seen_in_pocket(y, spec.rear_wall_y_m, self.scene.cable.cable.radius_m)
+        seen = where_seen(y, spec.rear_wall_y_m, self.scene.cable.cable.radius_m)
         logger.info(
-            "vision: the cable crosses the clip at y = %+.1f mm (median of %d frames): %s", y * 1e3, len(ys),
-            "in the pocket" if ok else "NOT in the pocket, a false detachment",
+            "vision: the cable crosses the clip at y = %+.1f mm (median of %d frames): %s%s",
+            y * 1e3, len(ys), seen.value, "" if seen == Seen.POCKET else ", not in the pocket",
         )  # fmt: skip
-        return y, ok
+        return y, seen
 
     def baseline_attempt(self, n: int) -> Attempt:
         """The prior skill: velocity-ended contact, scheduled push, nominal parameters."""
@@ -846,7 +847,7 @@ def format_table(result: dict) -> str:
     for f in result.get("fixtures", []):
         per = "; ".join(
             f"{a['zeta'] or '-'} ({a['height_mm']:+.1f} mm, {a['F_push_n']:.1f} N"
-            + (", vision: not in pocket)" if a.get("seen_in_pocket") is False else ")")
+            + (f", vision: {a['seen']})" if a.get("seen") not in (None, Seen.POCKET.value) else ")")
             for a in f.get("attempts", [])
         )
         rows.append(

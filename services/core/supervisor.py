@@ -23,10 +23,11 @@ A detachment is also checked against the vision shape (``cable_y_at_clip``):
 where the cable's centre line crosses the clip's mid-plane ``x = 0`` over the
 fixed MP, the cable must lie in the pocket, past the throat by half its radius
 and short of the rear wall. Vision sees x and y as designed (a fixture's δz
-moves z alone), so this needs no height. When it does not (the force dropped,
-but not because the cable went in: seen on the route, 1-2 fixtures in 20 at
-P2/P3, the cable blocked at the base after all), the attempt is a *false
-detachment*, re-sampled as an entry blockage. Measured on recorded routes
+moves z alone), so this needs no height. Seen in front of the clip (the force
+dropped, but not because the cable went in: seen on the route, 1-2 fixtures in
+20 at P2/P3, the cable blocked at the base after all), the attempt is a *false
+detachment*, re-sampled as an entry blockage; seen behind the rear wall, the
+cable went over the clip: a missed contact, as with the hands past it. Measured on recorded routes
 (δz +5 and +10 mm, 44 fixed MPs): the median over the fixed MP's frames was
 +7.2..+13.7 mm with the cable in the pocket, -3.1..-6.0 mm with it in front of
 the clip (single frames: +4.3 mm at least, +0.4 mm at most), against 2 mm
@@ -102,9 +103,20 @@ def cable_y_at_clip(points_obj: np.ndarray) -> float | None:
     return float(cross[best, 1])
 
 
-def seen_in_pocket(y_m: float, rear_wall_y_m: float, cable_radius_m: float) -> bool:
-    """Whether a cable crossing the clip's mid-plane at ``y_m`` lies in its pocket."""
-    return POCKET_ENTRY_FRACTION * cable_radius_m < y_m < rear_wall_y_m
+class Seen(StrEnum):
+    """Where vision sees the cable at the clip's mid-plane."""
+
+    FRONT = "in front"  # not past the throat: the clip did not take it
+    POCKET = "in the pocket"
+    BEHIND = "behind"  # at or past the rear wall: it went over the clip
+
+
+def where_seen(y_m: float, rear_wall_y_m: float, cable_radius_m: float) -> Seen:
+    """Where a cable crossing the clip's mid-plane at ``y_m`` lies: the pocket is past
+    the throat by half the cable's radius and short of the rear wall."""
+    if y_m <= POCKET_ENTRY_FRACTION * cable_radius_m:
+        return Seen.FRONT
+    return Seen.POCKET if y_m < rear_wall_y_m else Seen.BEHIND
 
 
 class MP(StrEnum):
@@ -188,7 +200,7 @@ class Outcome(StrEnum):
     MISSED_CONTACT = "missed contact"
     ENTRY_BLOCKAGE = "entry blockage"
     OVERFORCE = "overforce"
-    FALSE_DETACHMENT = "false detachment"  # zeta* but vision sees the cable out of the pocket
+    FALSE_DETACHMENT = "false detachment"  # zeta* but vision sees the cable in front of the clip
     UNEXPECTED = "unexpected"
 
 
@@ -254,16 +266,19 @@ class Attempt:
     vertical_ratio: float = 0.0  # |f_z / f_c| of the arms' estimate at the end of the insertion
     passed_clip: bool = False  # the hands were past the clip's rear wall at the detachment
     vision_y_m: float | None = None  # median cable y at the clip's mid-plane over the fixed MP
-    seen_in_pocket: bool | None = None  # vision's verdict on that y; None: no vision
+    seen: Seen | None = None  # where vision saw the cable at that y; None: no vision
 
     @property
     def outcome(self) -> Outcome:
-        """The diagnosis of zeta; a detachment with the hands past the clip is a miss,
-        one with the cable seen out of the pocket a false detachment."""
+        """The diagnosis of zeta, checked: a detachment with the hands past the clip or
+        the cable seen behind it is a miss, one with the cable seen in front of the
+        clip a false detachment."""
         if self.passed_clip:
             return Outcome.MISSED_CONTACT
         o = diagnose(self.zeta)
-        if o == Outcome.SUCCESS and self.seen_in_pocket is False:
+        if o == Outcome.SUCCESS and self.seen == Seen.BEHIND:
+            return Outcome.MISSED_CONTACT
+        if o == Outcome.SUCCESS and self.seen == Seen.FRONT:
             return Outcome.FALSE_DETACHMENT
         return o
 

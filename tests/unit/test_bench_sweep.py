@@ -24,7 +24,11 @@ def test_every_fixture_gets_the_offset_and_nothing_else_changes(tmp_path: Path, 
 
 def test_the_tally_counts_successes_the_physics_denies_and_detachments_vision_refused() -> None:
     fixtures = [
-        {"outcome": "success", "truth": "in pocket", "attempts": [[[0, 1, 0], 0.0, 18.0, 0.0, 9.1, True]]},
+        {
+            "outcome": "success",
+            "truth": "in pocket",
+            "attempts": [[[0, 1, 0], 0.0, 18.0, 0.0, 9.1, "in the pocket"]],
+        },
         {
             "outcome": "success",
             "truth": "blocked at the base",
@@ -33,7 +37,12 @@ def test_the_tally_counts_successes_the_physics_denies_and_detachments_vision_re
         {
             "outcome": "success",
             "truth": "in pocket",
-            "attempts": [[[0, 1, 0], 0.4, 18.6, 0.0, -4.2, False], [[0, 1, 0], 4.4, 18.6, 0.0, 8.8, True]],
+            "attempts": [
+                [[0, 1, 0], 0.4, 18.6, 0.0, -4.2, "in front"],
+                [[0, 1, 0], 2.4, 18.6, 0.0, 25.0, "behind"],
+                [[0, 1], 2.4, 18.6, 0.0, None, None],
+                [[0, 1, 0], 4.4, 18.6, 0.0, 8.8, "in the pocket"],
+            ],
         },
         {
             "outcome": "failed after 8 iterations",
@@ -41,4 +50,4 @@ def test_the_tally_counts_successes_the_physics_denies_and_detachments_vision_re
             "attempts": [[[0], 1.0, 15.0, 0.0]],
         },
     ]
-    assert tally(fixtures) == {"false_successes": 1, "vetoed_by_vision": 1}
+    assert tally(fixtures) == {"false_successes": 1, "vetoed_by_vision": 2}

@@ -16,14 +16,15 @@ from services.core.supervisor import (
     Outcome,
     Ranges,
     ResampleRule,
+    Seen,
     cable_y_at_clip,
     diagnose,
     limit_event,
     next_mp,
     passed_clip,
     sample,
-    seen_in_pocket,
     update,
+    where_seen,
 )
 
 RULE = ResampleRule()
@@ -202,27 +203,30 @@ def test_the_pocket_lies_past_the_throat_by_half_a_radius_and_short_of_the_rear_
     wall, r = 0.022, 0.004
     # Medians measured on recorded routes: +7.2..+13.7 mm in the pocket, -3.1..-6.0 mm in front.
     for y in (0.0072, 0.0137, 0.0021):
-        assert seen_in_pocket(y, wall, r)
-    for y in (-0.0031, -0.006, 0.0019, 0.0, wall, 0.030):
-        assert not seen_in_pocket(y, wall, r)
+        assert where_seen(y, wall, r) is Seen.POCKET
+    for y in (-0.0031, -0.006, 0.0019, 0.0):
+        assert where_seen(y, wall, r) is Seen.FRONT
+    for y in (wall, 0.030):
+        assert where_seen(y, wall, r) is Seen.BEHIND
 
 
-def test_a_detachment_vision_sees_out_of_the_pocket_is_a_false_one_resampled_as_a_blockage() -> None:
-    seen = Attempt(0.0, 18.0, (0, 1, 0), vision_y_m=0.009, seen_in_pocket=True)
+def test_vision_overrules_a_detachment_with_the_cable_in_front_or_behind_the_clip() -> None:
+    seen = Attempt(0.0, 18.0, (0, 1, 0), vision_y_m=0.009, seen=Seen.POCKET)
     blind = Attempt(0.0, 18.0, (0, 1, 0))  # no vision: zeta alone
-    false = Attempt(0.0, 18.0, (0, 1, 0), vision_y_m=-0.004, seen_in_pocket=False)
+    front = Attempt(0.0, 18.0, (0, 1, 0), vision_y_m=-0.004, seen=Seen.FRONT)
+    behind = Attempt(0.004, 18.0, (0, 1, 0), vision_y_m=0.026, seen=Seen.BEHIND)
     assert seen.outcome is Outcome.SUCCESS and blind.outcome is Outcome.SUCCESS
-    assert false.outcome is Outcome.FALSE_DETACHMENT
-    # F_push >= strong_push: the height was at fault, as after the blockage it was.
-    blocked = Attempt(0.0, 18.0, (0, 1))
-    assert update(START, false, RULE) == update(START, blocked, RULE) != START
+    # In front: a false detachment, re-sampled as the blockage it was (F_push >= strong_push:
+    # the height was at fault).
+    assert front.outcome is Outcome.FALSE_DETACHMENT
+    assert update(START, front, RULE) == update(START, Attempt(0.0, 18.0, (0, 1)), RULE) != START
+    # Behind: the cable went over the clip, a miss: the height goes down.
+    assert behind.outcome is Outcome.MISSED_CONTACT
+    assert update(START, behind, RULE).h_hi_m == pytest.approx(0.004 - RULE.step_m)
     # Vision judges only a detachment: a blockage stays a blockage whatever it saw.
-    assert Attempt(0.0, 18.0, (0, 1), seen_in_pocket=False).outcome is Outcome.ENTRY_BLOCKAGE
+    assert Attempt(0.0, 18.0, (0, 1), seen=Seen.FRONT).outcome is Outcome.ENTRY_BLOCKAGE
     # A detachment past the clip is a miss before vision is asked.
-    assert (
-        Attempt(0.0, 18.0, (0, 1, 0), passed_clip=True, seen_in_pocket=False).outcome
-        is Outcome.MISSED_CONTACT
-    )
+    assert Attempt(0.0, 18.0, (0, 1, 0), passed_clip=True, seen=Seen.FRONT).outcome is Outcome.MISSED_CONTACT
 
 
 def scripted_u_clip(dz_m: float, h_m: float, f_n: float) -> Attempt:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from common.messages import ArmState, CableShape, ClipTruth, ContactEvent
-from services.core.supervisor import Attempt
+from services.core.supervisor import Attempt, Seen
 from services.supervisor import SHAPES_KEPT, FixtureResult, Link, format_table, result_json
 
 
@@ -83,13 +83,13 @@ def test_the_report_lists_every_iteration_and_succeeds_only_if_all_fixtures_do()
     assert "[0] (+1.0 mm, 18.0 N); [0, 1, 0] (-4.0 mm, 18.0 N)" in text
     assert "1/2 fixtures succeeded" in text
     vetoed = FixtureResult(
-        "P3", "C3", [Attempt(0.0, 18.0, (0, 1, 0), vision_y_m=-0.0042, seen_in_pocket=False)], "failed", ""
+        "P3", "C3", [Attempt(0.0, 18.0, (0, 1, 0), vision_y_m=-0.0042, seen=Seen.FRONT)], "failed", ""
     )
     f = result_json([vetoed], mode="estimation", scene="t", seed=1, route=["P3"])["fixtures"][0]["attempts"][
         0
     ]
-    assert (f["diagnosis"], f["vision_y_mm"], f["seen_in_pocket"]) == ("false detachment", -4.2, False)
-    assert "[0, 1, 0] (+0.0 mm, 18.0 N, vision: not in pocket)" in format_table(
+    assert (f["diagnosis"], f["vision_y_mm"], f["seen"]) == ("false detachment", -4.2, "in front")
+    assert "[0, 1, 0] (+0.0 mm, 18.0 N, vision: in front)" in format_table(
         result_json([vetoed], mode="estimation", scene="t", seed=1, route=["P3"])
     )
     assert result_json([ok], mode="estimation", scene="t", seed=1, route=["P1", "P2"])["success"] is False
