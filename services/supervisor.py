@@ -64,6 +64,7 @@ from services.core.supervisor import (
     DEFAULT_LIMITS,
     MP,
     Attempt,
+    Outcome,
     Ranges,
     ResampleRule,
     Seen,
@@ -570,8 +571,7 @@ class Supervisor:
             fc = float(np.mean([r[1] for r in record])) if record else 0.0
             ratio = fz / fc if abs(fc) > 1e-6 else 0.0
             if not self._switched("fixed", fixed, n):
-                self._fixed(p, n)  # the insertion's limit: forces off all the same
-                t_fixed = self.link.sim_time()
+                self._fixed(p, n)
             else:
                 t_fixed = self.link.sim_time()
                 hold_y = self._mean_y()
@@ -588,18 +588,17 @@ class Supervisor:
         self._wait(FIXED_S)
         zeta = self.link.zeta(n)
         self._set(zeta=zeta)
-        checked = t_fixed is not None and not passed and zeta in ((0, 1, 0), (0, 1))
-        vision_y, seen = self._check_by_vision(t_fixed) if checked and t_fixed is not None else (None, None)
+        vision_y, seen = (None, None) if t_fixed is None or passed else self._check_by_vision(t_fixed)
         a = Attempt(
             height_m, F_push_n, zeta, insertion_travel_m=travel, vertical_ratio=ratio, passed_clip=passed,
             vision_y_m=vision_y, seen=seen,
         )  # fmt: skip
-        if not a.outcome.fixed:
+        if a.outcome != Outcome.SUCCESS:
             self._retreat(p, n, over=a.passed_clip)
         return a
 
     def _check_by_vision(self, since_s: float) -> tuple[float | None, Seen | None]:
-        """After the insertion: where vision sees the cable cross the clip (y), and what that is.
+        """After a detachment: where vision sees the cable cross the clip (y), and what that is.
 
         Takes the frames observed from ``VISION_SETTLE_S`` after the switch,
         waiting for ``VISION_MIN_FRAMES`` of them; (None, None) when vision is
@@ -609,7 +608,7 @@ class Supervisor:
             self.link.sim_time() - self.link.shape.stamp_ns * 1e-9 < SHAPE_MAX_AGE_S
         )
         if not fresh:
-            logger.info("vision: no recent shape, zeta stands alone")
+            logger.info("vision: no recent shape, the detachment stands on zeta alone")
             return None, None
         t0 = since_s + VISION_SETTLE_S
         self._until(lambda: len(self.link.shapes_since(t0)) >= VISION_MIN_FRAMES, VISION_WAIT_S)
@@ -621,7 +620,9 @@ class Supervisor:
             if (y := cable_y_at_clip((m.points - pos) @ rot)) is not None
         ]
         if len(ys) < VISION_MIN_FRAMES:
-            logger.info("vision: %d frame(s) cross the clip, too few: zeta stands alone", len(ys))
+            logger.info(
+                "vision: %d frame(s) cross the clip, too few: the detachment stands on zeta alone", len(ys)
+            )
             return None, None
         y = float(np.median(ys))
         spec = self.scene.fixture(self.frame.name).spec
@@ -707,7 +708,7 @@ class Supervisor:
             peaks = ", ".join(f"{k} {v:.1f} N" for k, v in sorted(self.link.take_peaks().items()))
             logger.info("%s attempt %d: zeta %s -> %s (truth, peak clip forces: %s)",
                         name, i + 1, list(a.zeta), a.outcome.value, peaks)  # fmt: skip
-            if a.outcome.fixed:
+            if a.outcome == Outcome.SUCCESS:
                 return FixtureResult(name, clip, attempts, "success", self.link.truth_label())
             r = update(r, a, self.rule)
         return FixtureResult(

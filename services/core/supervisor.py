@@ -27,11 +27,7 @@ moves z alone), so this needs no height. Seen in front of the clip (the force
 dropped, but not because the cable went in: seen on the route, 1-2 fixtures in
 20 at P2/P3, the cable blocked at the base after all), the attempt is a *false
 detachment*, re-sampled as an entry blockage; seen behind the rear wall, the
-cable went over the clip: a missed contact, as with the hands past it. The
-same check follows an insertion that ended at its limit with zeta [0, 1]: a
-cable seen in the pocket then snapped in without the CCI seeing it (a *missed
-detachment*), and the fixture is done; backing out would pull it out again
-(the sweep's fixtures that failed after 8 iterations ended "left the pocket"). Measured on recorded routes
+cable went over the clip: a missed contact, as with the hands past it. Measured on recorded routes
 (δz +5 and +10 mm, 44 fixed MPs): the median over the fixed MP's frames was
 +7.2..+13.7 mm with the cable in the pocket, -3.1..-6.0 mm with it in front of
 the clip (single frames: +4.3 mm at least, +0.4 mm at most), against 2 mm
@@ -205,13 +201,7 @@ class Outcome(StrEnum):
     ENTRY_BLOCKAGE = "entry blockage"
     OVERFORCE = "overforce"
     FALSE_DETACHMENT = "false detachment"  # zeta* but vision sees the cable in front of the clip
-    MISSED_DETACHMENT = "missed detachment"  # [0, 1] to the limit but vision sees the cable in the pocket
     UNEXPECTED = "unexpected"
-
-    @property
-    def fixed(self) -> bool:
-        """Whether the attempt leaves the cable in the clip (the fixture is done)."""
-        return self in (Outcome.SUCCESS, Outcome.MISSED_DETACHMENT)
 
 
 def diagnose(zeta: tuple[int, ...]) -> Outcome:
@@ -282,8 +272,7 @@ class Attempt:
     def outcome(self) -> Outcome:
         """The diagnosis of zeta, checked: a detachment with the hands past the clip or
         the cable seen behind it is a miss, one with the cable seen in front of the
-        clip a false detachment; a blockage with the cable seen in the pocket is a
-        missed detachment (the clip has it: the fixture is done)."""
+        clip a false detachment."""
         if self.passed_clip:
             return Outcome.MISSED_CONTACT
         o = diagnose(self.zeta)
@@ -291,8 +280,6 @@ class Attempt:
             return Outcome.MISSED_CONTACT
         if o == Outcome.SUCCESS and self.seen == Seen.FRONT:
             return Outcome.FALSE_DETACHMENT
-        if o == Outcome.ENTRY_BLOCKAGE and self.seen == Seen.POCKET:
-            return Outcome.MISSED_DETACHMENT
         return o
 
 

@@ -223,15 +223,8 @@ def test_vision_overrules_a_detachment_with_the_cable_in_front_or_behind_the_cli
     # Behind: the cable went over the clip, a miss: the height goes down.
     assert behind.outcome is Outcome.MISSED_CONTACT
     assert update(START, behind, RULE).h_hi_m == pytest.approx(0.004 - RULE.step_m)
-    # A blockage seen in front stays a blockage; seen in the pocket, the cable snapped in
-    # without the CCI seeing it: the fixture is done (backing out would pull it out).
+    # Vision judges only a detachment: a blockage stays a blockage whatever it saw.
     assert Attempt(0.0, 18.0, (0, 1), seen=Seen.FRONT).outcome is Outcome.ENTRY_BLOCKAGE
-    missed = Attempt(0.0, 18.0, (0, 1), vision_y_m=0.008, seen=Seen.POCKET)
-    assert missed.outcome is Outcome.MISSED_DETACHMENT and missed.outcome.fixed
-    assert update(START, missed, RULE) == START
-    assert [o for o in Outcome if o.fixed] == [Outcome.SUCCESS, Outcome.MISSED_DETACHMENT]
-    # Vision judges what ended the insertion, nothing else: a miss stays a miss.
-    assert Attempt(0.0, 18.0, (0,), seen=Seen.POCKET).outcome is Outcome.MISSED_CONTACT
     # A detachment past the clip is a miss before vision is asked.
     assert Attempt(0.0, 18.0, (0, 1, 0), passed_clip=True, seen=Seen.FRONT).outcome is Outcome.MISSED_CONTACT
 
