@@ -41,9 +41,15 @@ def _attempt(a: dict[str, Any]) -> list[Any]:
     return [a[k] for k in keys] + [a.get("vision_y_mm"), a.get("seen")]
 
 
+def _kept(f: dict[str, Any]) -> bool:
+    """Whether the clip still held the cable when the route ended (unknown counts as held)."""
+    return f.get("truth_at_end") in (None, "", "in pocket")
+
+
 def tally(fixtures: list[dict[str, Any]]) -> dict[str, int]:
     """Successes the physics denies (truth not "in pocket"), and detachments vision saw out of the pocket."""
     return {
+        "lost_later": sum(1 for f in fixtures if f["truth"] == "in pocket" and not _kept(f)),
         "false_successes": sum(
             1 for f in fixtures if f["outcome"] == "success" and f["truth"] != "in pocket"
         ),
@@ -71,7 +77,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 result = json.loads(p.stdout)
             except json.JSONDecodeError:
                 result = {"fixtures": [], "error": p.stderr[-2000:]}
-            keep = ("fixture", "clip", "iterations", "outcome", "truth")
+            keep = ("fixture", "clip", "iterations", "outcome", "truth", "truth_at_end")
             fixtures = [
                 {**{k: f.get(k) for k in keep}, "attempts": [_attempt(a) for a in f.get("attempts", [])]}
                 for f in result.get("fixtures", [])
@@ -79,8 +85,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
             runs.append({"dz_mm": dz_mm, "exit_code": p.returncode, "fixtures": fixtures})
             print(f"dz {dz_mm:+.0f} mm: exit {p.returncode}", file=sys.stderr, flush=True)
     fixtures = [f for r in runs for f in r["fixtures"]]
-    # A success counts only where the physics agrees (ground truth: in the pocket).
-    ok = [f for f in fixtures if f["outcome"] == "success" and f["truth"] == "in pocket"]
+    # A success counts only where the physics agrees (ground truth: in the pocket),
+    # then and when the route ended (a later fixture can pull the cable out).
+    ok = [f for f in fixtures if f["outcome"] == "success" and f["truth"] == "in pocket" and _kept(f)]
     mean_iter = sum(f["iterations"] for f in fixtures) / len(fixtures) if fixtures else float("nan")
     expected = sum(4 for _ in runs)
     return {

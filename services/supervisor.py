@@ -158,6 +158,7 @@ class Link:
     seen: dict[str, bool] = field(default_factory=dict)  # truth flags of watch_clip since reset
     grasp_failed: bool = False
     peaks: dict[str, float] = field(default_factory=dict)  # truth: largest cable force per clip
+    in_pocket_now: dict[str, bool] = field(default_factory=dict)  # truth: every clip, latest sample
 
     def pull(self) -> None:
         """Take in the states and truth samples that arrived since the last call."""
@@ -197,8 +198,9 @@ class Link:
 
     def on_truth(self, m: ClipTruth) -> None:
         with self.lock:
-            for name, f in zip(m.clips, m.force_n, strict=True):
+            for name, f, pocket in zip(m.clips, m.force_n, m.in_pocket, strict=True):
                 self.peaks[name] = max(self.peaks.get(name, 0.0), float(f))
+                self.in_pocket_now[name] = bool(pocket)
             if self.watch_clip not in m.clips:
                 return
             i = m.clips.index(self.watch_clip)
@@ -285,7 +287,9 @@ class FixtureResult:
     clip: str
     attempts: list[Attempt]
     outcome: str
-    truth: str = ""
+    truth: str = ""  # the physics at this clip when its fixing ended
+    # The physics at this clip when the route ended: a later fixture may pull the cable out.
+    truth_at_end: str = ""
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -294,6 +298,7 @@ class FixtureResult:
             "iterations": len(self.attempts),
             "outcome": self.outcome,
             "truth": self.truth,
+            "truth_at_end": self.truth_at_end,
             "attempts": [
                 {
                     "height_mm": round(a.height_m * 1e3, 2),
@@ -821,7 +826,22 @@ class Supervisor:
             prev = name
         ok = all(r.outcome == "success" for r in results) and len(results) == len(route)
         self._set(state="done" if ok else "failed")
+        self._truth_at_end(results)
         return results
+
+    def _truth_at_end(self, results: list[FixtureResult]) -> None:
+        """Label each fixture with the physics at the route's end (evaluation only, never to steer)."""
+        self.link.pull()
+        with self.link.lock:
+            now = dict(self.link.in_pocket_now)
+        for r in results:
+            if r.fixture in now:
+                r.truth_at_end = "in pocket" if now[r.fixture] else "out of the pocket"
+        lost = [
+            r.fixture for r in results if r.truth == "in pocket" and r.truth_at_end == "out of the pocket"
+        ]
+        if lost:
+            logger.warning("truth: at the route's end the cable is out of %s, fixed earlier", ", ".join(lost))
 
 
 # --------------------------------------------------------------------- report
@@ -841,7 +861,7 @@ def format_table(result: dict) -> str:
     rows = [
         f"mode: {result.get('mode', '?')}   scene: {result.get('scene', '?')}   "
         f"seed: {result.get('seed', '?')}",
-        f"{'fixture':7s} {'clip':4s} {'iter':>4s}  {'outcome':16s} {'truth':22s} "
+        f"{'fixture':7s} {'clip':4s} {'iter':>4s}  {'outcome':16s} {'truth':22s} {'at the end':17s} "
         "zeta of each iteration (h, F_push)",
     ]
     for f in result.get("fixtures", []):
@@ -852,7 +872,7 @@ def format_table(result: dict) -> str:
         )
         rows.append(
             f"{f['fixture']:7s} {f['clip']:4s} {f['iterations']:4d}  {f['outcome']:16s} "
-            f"{f.get('truth', ''):22s} {per}"
+            f"{f.get('truth', ''):22s} {f.get('truth_at_end', ''):17s} {per}"
         )
     n_ok = sum(1 for f in result.get("fixtures", []) if f["outcome"] == "success")
     rows.append(f"{n_ok}/{len(result.get('route', result.get('fixtures', [])))} fixtures succeeded")

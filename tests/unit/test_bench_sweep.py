@@ -22,7 +22,7 @@ def test_every_fixture_gets_the_offset_and_nothing_else_changes(tmp_path: Path, 
     assert scene.cable == default.cable and scene.board == default.board
 
 
-def test_the_tally_counts_successes_the_physics_denies_and_detachments_vision_refused() -> None:
+def test_the_tally_counts_clips_lost_later_successes_the_physics_denies_and_vision_vetoes() -> None:
     fixtures = [
         {
             "outcome": "success",
@@ -49,5 +49,6 @@ def test_the_tally_counts_successes_the_physics_denies_and_detachments_vision_re
             "truth": "left the pocket",
             "attempts": [[[0], 1.0, 15.0, 0.0]],
         },
+        {"outcome": "success", "truth": "in pocket", "truth_at_end": "out of the pocket", "attempts": []},
     ]
-    assert tally(fixtures) == {"false_successes": 1, "vetoed_by_vision": 2}
+    assert tally(fixtures) == {"lost_later": 1, "false_successes": 1, "vetoed_by_vision": 2}

@@ -112,3 +112,16 @@ def test_the_link_keeps_the_recent_vision_frames_and_returns_those_since_a_time(
     assert len(link.shapes_since(0.0)) == SHAPES_KEPT  # bounded: the oldest went first
     since = link.shapes_since((SHAPES_KEPT + 6) * 0.0333334)
     assert [m.seq for m in since] == [SHAPES_KEPT + 7, SHAPES_KEPT + 8, SHAPES_KEPT + 9]
+
+
+def test_the_link_keeps_every_clips_latest_pocket_flag_for_the_routes_end() -> None:
+    link = Link()
+    link.watch("P1")
+    link.on_truth(truth(in_pocket=True))
+    assert link.in_pocket_now == {"P1": True}
+    link.on_truth(truth())  # a later fixture pulled the cable out
+    assert link.in_pocket_now == {"P1": False} and link.truth_label() == "left the pocket"
+    lost = FixtureResult("P1", "U1", [], "success", "in pocket", truth_at_end="out of the pocket")
+    r = result_json([lost], mode="estimation", scene="t", seed=0, route=["P1"])
+    assert r["fixtures"][0]["truth_at_end"] == "out of the pocket"
+    assert "at the end" in format_table(r) and "out of the pocket" in format_table(r)
