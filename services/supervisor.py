@@ -875,7 +875,16 @@ def format_table(result: dict) -> str:
             f"{f.get('truth', ''):22s} {f.get('truth_at_end', ''):17s} {per}"
         )
     n_ok = sum(1 for f in result.get("fixtures", []) if f["outcome"] == "success")
-    rows.append(f"{n_ok}/{len(result.get('route', result.get('fixtures', [])))} fixtures succeeded")
+    n = len(result.get("route", result.get("fixtures", [])))
+    rows.append(f"{n_ok}/{n} fixtures succeeded")
+    ends = {f["fixture"]: f.get("truth_at_end", "") for f in result.get("fixtures", [])}
+    if any(ends.values()):
+        out = [name for name, t in ends.items() if t and t != "in pocket"]
+        kept = sum(1 for t in ends.values() if t == "in pocket")
+        rows.append(
+            f"truth at the route's end: the cable in {kept}/{n} clips"
+            + (f" (out of {', '.join(out)})" if out else "")
+        )
     return "\n".join(rows)
 
 

@@ -125,3 +125,4 @@ def test_the_link_keeps_every_clips_latest_pocket_flag_for_the_routes_end() -> N
     r = result_json([lost], mode="estimation", scene="t", seed=0, route=["P1"])
     assert r["fixtures"][0]["truth_at_end"] == "out of the pocket"
     assert "at the end" in format_table(r) and "out of the pocket" in format_table(r)
+    assert "truth at the route's end: the cable in 0/1 clips (out of P1)" in format_table(r)
