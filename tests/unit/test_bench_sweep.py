@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -23,7 +24,7 @@ def test_every_fixture_gets_the_offset_and_nothing_else_changes(tmp_path: Path, 
 
 
 def test_the_tally_counts_clips_lost_later_successes_the_physics_denies_and_vision_vetoes() -> None:
-    fixtures = [
+    fixtures: list[dict[str, Any]] = [
         {
             "outcome": "success",
             "truth": "in pocket",
