@@ -182,6 +182,6 @@ def set_points(
 
 
 def object_coords(frame: FixtureFrame, point_world: np.ndarray) -> np.ndarray:
-    """A world point (3,) in the fixture's object frame."""
+    """World points (3,) or (N, 3) in the fixture's object frame."""
     rot = quat_to_mat(frame.quat_wxyz)
-    return rot.T @ (np.asarray(point_world, dtype=float) - np.asarray(frame.pos_m))
+    return (np.asarray(point_world, dtype=float) - np.asarray(frame.pos_m)) @ rot

@@ -18,6 +18,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from services.core.supervisor import Seen
 from services.processes import python_module
 from sim.scene import DEFAULT_SCENE_FILE
 
@@ -57,7 +58,7 @@ def tally(fixtures: list[dict[str, Any]]) -> dict[str, int]:
             1
             for f in fixtures
             for a in f["attempts"]
-            if a[0] == [0, 1, 0] and len(a) > 5 and a[5] in ("in front", "behind")
+            if a[0] == [0, 1, 0] and len(a) > 5 and a[5] in (Seen.FRONT, Seen.BEHIND)
         ),
     }
 

@@ -151,7 +151,7 @@ class Link:
     truth_inbox: Inbox[ClipTruth] | None = None
     states: dict[str, ArmState] = field(default_factory=dict)
     zeta_by_attempt: dict[int, tuple[int, ...]] = field(default_factory=dict)
-    shape: CableShape | None = None
+    # Vision frames, newest last (``shape`` is the newest).
     shapes: deque[CableShape] = field(default_factory=lambda: deque(maxlen=SHAPES_KEPT))
     truth: ClipTruth | None = None
     watch_clip: str = ""
@@ -186,9 +186,14 @@ class Link:
         with self.lock:
             self.zeta_by_attempt[m.attempt] = tuple(int(z) for z in m.zeta)
 
+    @property
+    def shape(self) -> CableShape | None:
+        """The newest vision frame."""
+        with self.lock:
+            return self.shapes[-1] if self.shapes else None
+
     def on_shape(self, m: CableShape) -> None:
         with self.lock:
-            self.shape = m
             self.shapes.append(m)
 
     def shapes_since(self, t_s: float) -> list[CableShape]:
@@ -609,20 +614,15 @@ class Supervisor:
         waiting for ``VISION_MIN_FRAMES`` of them; (None, None) when vision is
         silent (no fresh shape: a cell run without the vision stub).
         """
-        fresh = self.link.shape is not None and (
-            self.link.sim_time() - self.link.shape.stamp_ns * 1e-9 < SHAPE_MAX_AGE_S
-        )
-        if not fresh:
+        if self._recent_shape() is None:
             logger.info("vision: no recent shape, the detachment stands on zeta alone")
             return None, None
         t0 = since_s + VISION_SETTLE_S
         self._until(lambda: len(self.link.shapes_since(t0)) >= VISION_MIN_FRAMES, VISION_WAIT_S)
-        rot = quat_to_mat(self.frame.quat_wxyz)
-        pos = np.asarray(self.frame.pos_m)
         ys = [
             y
             for m in self.link.shapes_since(t0)
-            if (y := cable_y_at_clip((m.points - pos) @ rot)) is not None
+            if (y := cable_y_at_clip(object_coords(self.frame, m.points))) is not None
         ]
         if len(ys) < VISION_MIN_FRAMES:
             logger.info(
@@ -753,15 +753,17 @@ class Supervisor:
         )  # fmt: skip
         self._wait(GRIP_S)
 
-    def _fresh_shape(self) -> CableShape:
-        def fresh() -> bool:
-            s = self.link.shape
-            return s is not None and self.link.sim_time() - s.stamp_ns * 1e-9 < SHAPE_MAX_AGE_S
+    def _recent_shape(self) -> CableShape | None:
+        """The newest vision frame if it is younger than ``SHAPE_MAX_AGE_S`` of sim time."""
+        s = self.link.shape
+        return s if s is not None and self.link.sim_time() - s.stamp_ns * 1e-9 < SHAPE_MAX_AGE_S else None
 
-        if not self._until(fresh, 5.0):
+    def _fresh_shape(self) -> CableShape:
+        if not self._until(lambda: self._recent_shape() is not None, 5.0):
             raise PlanError("no recent cable shape from vision")
-        assert self.link.shape is not None
-        return self.link.shape
+        s = self.link.shape
+        assert s is not None
+        return s
 
     def track(self, frm: str, to: str) -> None:
         """Shape tracking from fixture ``frm`` (done) to ``to``: regrasp in front of ``to``."""

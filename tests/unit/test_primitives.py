@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from common.frames import quat_to_mat
 from common.messages import MPCommand
-from common.primitives import RETREAT_SPEED_M_S, FixtureFrame, SkillParams, set_points
+from common.primitives import RETREAT_SPEED_M_S, FixtureFrame, SkillParams, object_coords, set_points
 
 FRAME = FixtureFrame("P1", (0.5, 0.1, 0.08), (1.0, 0.0, 0.0, 0.0))
 # Object-frame hand positions behind the clip (past its rear wall at y ~ 16 mm).
@@ -35,3 +36,14 @@ def test_retreat_backs_out_along_the_insertion_axis_at_the_current_height() -> N
 def test_lift_needs_the_hands_position() -> None:
     with pytest.raises(ValueError, match="from_m"):
         set_points("lift", FRAME, SkillParams(), commander="t", mp_id=1)
+
+
+def test_object_coords_takes_one_point_or_many_and_inverts_the_frame() -> None:
+    q = np.array([np.cos(-0.8726), 0.0, 0.0, np.sin(-0.8726)])  # yaw -100 deg, as P2
+    frame = FixtureFrame("P2", (0.56, 0.055, 0.083), tuple(q))
+    local = np.random.default_rng(3).uniform(-0.05, 0.05, (7, 3))
+    world = local @ quat_to_mat(q).T + np.array(frame.pos_m)
+    np.testing.assert_allclose(object_coords(frame, world), local, atol=1e-12)
+    for w, loc in zip(world, local, strict=True):
+        assert object_coords(frame, w).shape == (3,)
+        np.testing.assert_allclose(object_coords(frame, w), loc, atol=1e-12)
