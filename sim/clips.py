@@ -11,7 +11,10 @@ centre of the opening's throat. A clip is
   once it has passed the throat (the fingers spring back: the force drops);
 - a base below, whose front face blocks a cable that arrives too low, and a
   rigid lower lip (C type) or a second compliant finger (U type);
-- a rear wall behind the pocket, which a cable pushed on after insertion hits.
+- a rear wall behind the pocket, which a cable pushed on after insertion hits,
+  and a rigid roof from the upper finger's hinge to the rear wall, which closes
+  the pocket above where the finger ends (without it, a cable pushed past the
+  hinges was free to rise out of the clip behind them).
 
 Too high, the cable passes over the clip; too low, the base blocks it.
 """
@@ -171,7 +174,7 @@ def clip_body_xml(fixture: str, spec: ClipSpec, pos: tuple[float, float, float],
     The host model must use ``<compiler angle="radian"/>`` (angles here are in
     radians) and include :func:`env_default_xml` in its ``<default>``.
 
-    Geoms are named ``<fixture>_base``, ``_lip`` (C only), ``_rear``,
+    Geoms are named ``<fixture>_base``, ``_lip`` (C only), ``_rear``, ``_roof``,
     ``_upper_plate``, ``_upper_flare`` (and ``_lower_*`` for U); the clip body
     itself is named ``<fixture>`` and carries the object frame.
     """
@@ -185,6 +188,11 @@ def clip_body_xml(fixture: str, spec: ClipSpec, pos: tuple[float, float, float],
         f'pos="0 {depth / 2:.6g} {-(h + p) / 2:.6g}"/>',
         f'<geom name="{fixture}_rear" type="box" size="{w:.6g} {REAR_WALL_THICKNESS_M / 2:.6g} '
         f'{p + FINGER_THICKNESS_M:.6g}" pos="0 {spec.rear_wall_y_m + REAR_WALL_THICKNESS_M / 2:.6g} 0"/>',
+        # Roof: the pocket's ceiling continued at the hinge's height from the
+        # hinge back to the rear wall.
+        f'<geom name="{fixture}_roof" type="box" size="{w:.6g} {spec.rear_gap_m / 2:.6g} '
+        f'{FINGER_THICKNESS_M / 2:.6g}" pos="0 {spec.finger_length_m + spec.rear_gap_m / 2:.6g} '
+        f'{p + FINGER_THICKNESS_M / 2:.6g}"/>',
         _finger_xml(fixture, spec, "upper"),
     ]
     if spec.kind == "C":

@@ -296,7 +296,8 @@ class Cell:
                 part = gname[len(name) + 1 :]
                 self.geom_clip[g] = ci
                 # The C clip's rigid lip is the front of the base: a cable
-                # stopped there is blocked, not at the opening.
+                # stopped there is blocked, not at the opening. The roof counts
+                # with the fingers it continues (the clip's top).
                 self.geom_part[g] = (
                     PART_REAR if part == "rear" else PART_BASE if part in ("base", "lip") else PART_OPENING
                 )

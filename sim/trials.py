@@ -19,7 +19,7 @@ from sim.physics import Cell
 from sim.runner import ArmSnapshot, CellRunner
 from sim.scene import Scene
 
-PHASES = ("stretch", "contact", "pause", "insertion", "fixed")
+PHASES = ("stretch", "contact", "pause", "insertion", "fixed", "lift")
 STRETCH_S = 0.3
 PAUSE_S = 0.3
 # The contact MP ends when the hands have moved and then come to rest: slower
@@ -27,6 +27,8 @@ PAUSE_S = 0.3
 SETTLED_SPEED_M_S = 0.002
 SETTLED_FOR_S = 0.1
 CONTACT_MAX_S = 3.0
+LIFT_SPEED_M_S = 0.05
+LIFT_SETTLE_S = 0.2  # recorded after the lift ends, the hands held up there
 COMMANDER = "trial"
 
 
@@ -43,6 +45,9 @@ class TrialSpec:
         fix_on_pocket: remove the forces the tick the cable is in the pocket
             (ground truth), as an ideal estimator would.
         seed: sensor-noise seed.
+        lift_after_m: after the insertion, the forces removed, raise the
+            hands this far at ``LIFT_SPEED_M_S`` (0: no lift): does the clip
+            hold a cable pulled up out of it?
     """
 
     fixture: str
@@ -51,6 +56,7 @@ class TrialSpec:
     insertion_extra_s: float = 0.3
     fix_on_pocket: bool = False
     seed: int = 0
+    lift_after_m: float = 0.0
 
 
 @dataclass
@@ -130,6 +136,13 @@ def run_trial(spec: TrialSpec, scene: Scene | None = None, *, keep_states: bool 
             states.append(snaps)
         return snaps
 
+    def hands_at(snaps: dict[str, ArmSnapshot]) -> dict[str, tuple[float, float, float]]:
+        out = {}
+        for a, s in snaps.items():
+            x, y, z = object_coords(frame, s.O_T_EE[:3, 3])
+            out[a] = (float(x), float(y), float(z))
+        return out
+
     dt = sc.control_period_s
     command("stretch")
     for _ in range(round(STRETCH_S / dt)):
@@ -154,6 +167,14 @@ def run_trial(spec: TrialSpec, scene: Scene | None = None, *, keep_states: bool 
             hold = {a: float(object_coords(frame, s.O_T_EE[:3, 3])[1]) for a, s in snaps.items()}
             command("fixed", hold_y_m=hold)
             phase = 4
+    if spec.lift_after_m > 0.0:
+        lift = PHASES.index("lift")
+        command("lift", from_m=hands_at(snaps), speed_m_s=LIFT_SPEED_M_S)
+        for _ in range(round((spec.lift_after_m / LIFT_SPEED_M_S) / dt)):
+            snaps = tick(lift)
+        command("lift", from_m=hands_at(snaps), speed_m_s=0.0)  # stop there
+        for _ in range(round(LIFT_SETTLE_S / dt)):
+            tick(lift)
     a = np.array(rows)
     return TrialRecord(
         t_s=a[:, 0],

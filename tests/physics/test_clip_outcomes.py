@@ -37,6 +37,8 @@ CARRIES_PUSH_TOLERANCE = 0.2  # relative, final force vs applied push
 FIXED_RESIDUAL_N = 1.5
 NO_CONTACT_N = 1.0
 PASSED_BEYOND_M = 0.03  # hands beyond the rear wall after a miss
+LIFT_M = 0.02  # the hands' set-point rise after an insertion
+LIFTED_AT_LEAST_M = 0.01  # how far the hands must really have risen
 
 CLIPS = {"C1": "Q1", "C2": "Q2", "C3": "Q3", "U1": "Q4"}
 SCENE = Scene(
@@ -57,7 +59,11 @@ SCENE = Scene(
 @functools.cache
 def trial(clip: str, case: str) -> TrialRecord:
     rel = {"insert": AT_OPENING_M, "fixed": AT_OPENING_M, "blocked": TOO_LOW_M, "missed": TOO_HIGH_M}
-    spec = TrialSpec(CLIPS[clip], rel[case], fix_on_pocket=case == "fixed", seed=7)
+    rel |= {"insert+lift": AT_OPENING_M, "fixed+lift": AT_OPENING_M}
+    spec = TrialSpec(
+        CLIPS[clip], rel[case], fix_on_pocket=case.startswith("fixed"), seed=7,
+        lift_after_m=LIFT_M if case.endswith("+lift") else 0.0,
+    )  # fmt: skip
     return run_trial(spec, SCENE)
 
 
@@ -118,6 +124,21 @@ def test_removing_the_forces_at_snap_in_leaves_the_cable_fixed_in_the_pocket(cli
     assert abs(float(r.f_true_n[end].mean())) < FIXED_RESIDUAL_N
     assert abs(float(r.f_meas_n[end].mean())) < FIXED_RESIDUAL_N
     assert abs(float(r.f_push_n[k + 1 :].max())) < 1e-9
+
+
+@pytest.mark.parametrize("case", ["fixed+lift", "insert+lift"])
+@pytest.mark.parametrize("clip", CLIPS)
+def test_a_cable_in_the_pocket_stays_there_when_the_hands_pull_it_up(clip: str, case: str) -> None:
+    """The pocket is closed above, behind the fingers too: the route's later
+    moves pull the cable up through the clips fixed before (an open roof
+    let every clip lose it, from the fingers' tips or from the rear wall)."""
+    r = trial(clip, case)
+    lift = r.phase_mask("lift")
+    before = r.first(lift)
+    assert before is not None
+    assert r.in_pocket[before - 1]
+    assert r.hand_z_m[lift][-1] - r.hand_z_m[before - 1] > LIFTED_AT_LEAST_M
+    assert r.in_pocket[lift].all()
 
 
 @pytest.mark.parametrize("clip", CLIPS)

@@ -27,8 +27,8 @@ THROAT_GAP_TOL_M = 1e-4
 
 CLIP_NAMES = sorted(CLIP_CATALOGUE)
 GEOMS_OF_KIND = {
-    "C": {"base", "rear", "lip", "upper_plate", "upper_flare"},
-    "U": {"base", "rear", "upper_plate", "upper_flare", "lower_plate", "lower_flare"},
+    "C": {"base", "rear", "roof", "lip", "upper_plate", "upper_flare"},
+    "U": {"base", "rear", "roof", "upper_plate", "upper_flare", "lower_plate", "lower_flare"},
 }
 
 
