@@ -5,10 +5,14 @@ along; the follower holds the cable only while a clip is fixed. Moving on from
 fixture k (its clip now holds the cable) to fixture k+1:
 
 1. the follower opens its gripper and lifts ``lift_m`` clear of the clips;
-2. the master backs off ``standoff_m`` in front of its clip, rises ``rise_m``,
-   travels to the same stand-off in front of fixture k+1, ``overshoot_m``
-   beyond ``+span/2`` along its cable axis, and comes to the approach pose at
-   ``+span/2``; the cable slides through the clips already fixed behind it.
+2. the master rises ``rise_m`` where it is, travels to ``standoff_m`` in
+   front of fixture k+1, ``overshoot_m`` beyond ``+span/2`` along its cable
+   axis, and comes to the approach pose at ``+span/2``; the cable slides
+   through the clips already fixed behind it. It does not back off in front
+   of clip k first: at ``+span/2`` from it, backing off 4.5 cm pulled the
+   cable 37 degrees towards that clip's throat and out of it (recorded at P2);
+   the straight travel to the next stand-off pulls within 13 degrees of the
+   clip's axis on the Table III board.
    An overshoot leaves that much slack behind the follower; it is off by
    default, since on this board 3-5 cm of slack made later iterations at C3
    (P3) erratic (the dz sweep), and the pull on the clip fixed last is
@@ -114,15 +118,13 @@ def point_along(points: np.ndarray, arc_m: float, *, smooth: int = 3) -> np.ndar
 
 def master_path(here: np.ndarray, frm: Frame, to: Frame, cfg: TrackingConfig) -> list[np.ndarray]:
     """Waypoints (world) of the master from its hold at ``frm`` to its approach pose at ``to``."""
-    back = frm.rot.T @ (here - frm.origin)
-    back[1] = -(cfg.approach_m + cfg.standoff_m)
-    w1 = frm.origin + frm.rot @ back
-    w2 = w1 + np.array([0.0, 0.0, cfg.rise_m])
+    up = np.array([0.0, 0.0, cfg.rise_m])
+    w1 = np.asarray(here, dtype=float) + up
     x = cfg.span_m / 2
-    w4 = to.to_world((x + cfg.overshoot_m, -(cfg.approach_m + cfg.standoff_m), 0.0))
-    w3 = w4 + np.array([0.0, 0.0, cfg.rise_m])
-    w5 = to.to_world((x, -cfg.approach_m, 0.0))
-    return [w1, w2, w3, w4, w5]
+    w3 = to.to_world((x + cfg.overshoot_m, -(cfg.approach_m + cfg.standoff_m), 0.0))
+    w2 = w3 + up
+    w4 = to.to_world((x, -cfg.approach_m, 0.0))
+    return [w1, w2, w3, w4]
 
 
 def follower_lift(here: np.ndarray, cfg: TrackingConfig) -> list[np.ndarray]:

@@ -62,9 +62,28 @@ def test_the_master_ends_at_its_approach_pose_of_the_next_fixture() -> None:
     here = a.to_world((0.06, 0.004, 0.0))
     path = master_path(here, a, b, CFG)
     np.testing.assert_allclose(path[-1], b.to_world((0.06, -0.02, 0.0)), atol=1e-12)
-    # It backs off before it travels, and travels raised.
-    assert (a.rot.T @ (path[0] - a.origin))[1] == pytest.approx(-(CFG.approach_m + CFG.standoff_m))
-    assert path[1][2] == pytest.approx(here[2] + CFG.rise_m)
+    # It rises where it is, and travels raised.
+    np.testing.assert_allclose(path[0], here + np.array([0.0, 0.0, CFG.rise_m]), atol=1e-12)
+    assert path[1][2] == pytest.approx(path[2][2] + CFG.rise_m)
+
+
+# The Table III board's fixtures: (x, y, yaw).
+TABLE3 = [(0.52, 0.165, -90.0), (0.56, 0.055, -100.0), (0.52, -0.055, -80.0), (0.56, -0.165, -90.0)]
+MAX_PULL_DEG = 15.0
+
+
+@pytest.mark.parametrize("k", range(len(TABLE3) - 1))
+def test_leaving_a_fixed_clip_the_master_pulls_the_cable_along_its_axis_not_out_of_its_throat(k: int) -> None:
+    """Seen from the clip just fixed, the master stays within MAX_PULL_DEG of
+    the clip's axis until it reaches the next stand-off: a hand pulling the
+    cable towards the clip's front pulls it out through the throat."""
+    a, b = frame("A", *TABLE3[k]), frame("B", *TABLE3[k + 1])
+    here = a.to_world((CFG.span_m / 2, 0.004, 0.0))
+    path = master_path(here, a, b, CFG)
+    for p in interpolate(here, path[:3], 0.002):
+        x, y, _ = a.rot.T @ (p - a.origin)
+        assert x > 0.0
+        assert math.degrees(math.atan2(abs(y), x)) < MAX_PULL_DEG
 
 
 def test_a_path_through_a_fixture_is_refused_unless_high_enough() -> None:
