@@ -99,6 +99,7 @@ CONTACT_TIME_LIMIT_S = DEFAULT_LIMITS[MP.CONTACT].time_s
 CONTACT_TRAVEL_LIMIT_M = DEFAULT_LIMITS[MP.CONTACT].displacement_m
 PAUSE_MIN_S = 0.3
 PAUSE_MAX_S = DEFAULT_LIMITS[MP.PAUSE].time_s
+INSERTION_TRAVEL_LIMIT_M = DEFAULT_LIMITS[MP.INSERTION].displacement_m
 STILL_M_S = 0.002
 SETTLED_FOR_S = 0.1  # baseline: the contact MP ends once the hands were still this long
 INSERTION_EXTRA_S = 0.5
@@ -571,22 +572,27 @@ class Supervisor:
             fixed = self._arm("fixed", p, n, (0, 1, 0), hold_y_m=self._hands_y())
             record: deque[tuple[float, float]] = deque(maxlen=FORCE_RECORD_SAMPLES)
 
-            def detached() -> bool:
+            def detached_or_limit() -> bool:
                 record.append(self.link.vertical_and_insertion(self.frame))
-                return self.link.in_force(fixed)
+                return self.link.in_force(fixed) or self._mean_y() - y_ins > INSERTION_TRAVEL_LIMIT_M
 
-            self._until(detached, p.T_push_s + INSERTION_EXTRA_S)
+            self._until(detached_or_limit, p.T_push_s + INSERTION_EXTRA_S)
             travel = self._mean_y() - y_ins
             fz = float(np.mean([r[0] for r in record])) if record else 0.0
             fc = float(np.mean([r[1] for r in record])) if record else 0.0
             ratio = fz / fc if abs(fc) > 1e-6 else 0.0
+            spec = self.scene.fixture(self.frame.name).spec
+            radius = self.scene.cable.cable.radius_m
             if not self._switched("fixed", fixed, n):
                 self._fixed(p, n)
+                # Run to its displacement limit, the cable slid over the clip
+                # (no blockage stops hands that travel that far).
+                passed = passed_clip(self._mean_y(), spec.rear_wall_y_m, radius)
+                if passed:
+                    logger.info("insertion: %.0f mm, no detachment: over the clip", travel * 1e3)
             else:
                 t_fixed = self.link.sim_time()
                 hold_y = self._mean_y()
-                spec = self.scene.fixture(self.frame.name).spec
-                radius = self.scene.cable.cable.radius_m
                 passed = passed_clip(hold_y, spec.rear_wall_y_m, radius)
                 beyond = hold_y - (spec.rear_wall_y_m + radius)
                 logger.info(
@@ -604,7 +610,7 @@ class Supervisor:
             vision_y_m=vision_y, seen=seen,
         )  # fmt: skip
         if a.outcome != Outcome.SUCCESS:
-            self._retreat(p, n, over=a.passed_clip)
+            self._retreat(p, n)
         return a
 
     def _check_by_vision(self, since_s: float) -> tuple[float | None, Seen | None]:
@@ -666,19 +672,22 @@ class Supervisor:
         self._wait(FIXED_S)
         return Attempt(p.height_m, p.F_push_n, ())  # no estimator: no zeta
 
-    def _retreat(self, p: SkillParams, n: int, *, over: bool = False) -> None:
-        """Back out in front of the clip; with ``over``, over the clip first.
+    def _retreat(self, p: SkillParams, n: int) -> None:
+        """Back out in front of the clip; from behind it, over the clip first.
 
-        ``over``: the insertion pushed the cable over the clip (a detachment
-        with the hands past its rear wall). Backing out at that height drags
-        the held segment into the clip's back and hooks it there (seen at C1
-        with the board 10 mm low: 45 N on the clip, and every later attempt a
-        miss). So the hands rise by ``LIFT_M``, back out, and come down to
-        where they were. (After a plain miss at the contact push the cable has
-        not been driven over the clip this hard; the retreat stays level.)
+        With the hands past the clip's rear wall (a contact MP that missed and
+        ran to its displacement limit, or an insertion that pushed the cable
+        over the clip) the held segment lies behind the clip, below its top.
+        Backing out at that height drags it into the clip's back and hooks it
+        there (seen at C1 with the board 10 mm low: 45 N on the clip, and at
+        U1 and C3 after misses: 52-55 N, every later attempt a miss). So the
+        hands rise by ``LIFT_M``, back out, and come down to where they were.
+        (The lift once pulled the cable out of the clip fixed before, up
+        through the open top its pocket then had behind the hinges; the clips
+        have a roof there now.)
         """
         spec = self.scene.fixture(self.frame.name).spec
-        behind = over and passed_clip(self._mean_y(), spec.rear_wall_y_m, self.scene.cable.cable.radius_m)
+        behind = passed_clip(self._mean_y(), spec.rear_wall_y_m, self.scene.cable.cable.radius_m)
         z0 = self._mean_z()
         if behind:
             logger.info(
