@@ -92,6 +92,7 @@ def set_points(
     hold_y_m: dict[str, float] | None = None,
     from_m: dict[str, tuple[float, float, float]] | None = None,
     speed_m_s: float = RETREAT_SPEED_M_S,
+    preload_y_n: dict[str, float] | None = None,
 ) -> list[MPCommand]:
     """The two arms' set-points of primitive ``mp`` at ``frame``.
 
@@ -111,6 +112,12 @@ def set_points(
             "retreat" moves the set-point from there towards the approach pose
             at ``speed_m_s`` (the sim integrates it) instead of jumping.
         speed_m_s: the retreat's and the lift's set-point speed [m/s].
+        preload_y_n: per arm, the force it exerted along y before the push
+            (``O_F_ext_hat_K``, object frame); "contact", "pause" and
+            "insertion" add it to the arm's push, so that each hand is driven
+            by its share of the push alone. Without it, the route's cable
+            pulling one hand forward and the other back (+-2 N at P3) turned
+            the held segment 20 degrees across the clip.
     """
     if mp == "lift" and from_m is None:
         raise ValueError("the 'lift' primitive needs from_m (the hands' current position)")
@@ -120,6 +127,7 @@ def set_points(
         x = sx * p.half_span_m
         y = -p.approach_m
         stretch = sx * p.f_stretch_n
+        bias = preload_y_n.get(arm, 0.0) if preload_y_n is not None else 0.0
         kw: dict[str, object] = {}
         if mp in ("retreat", "lift") and from_m is not None:
             sx_, sy_, sz_ = from_m[arm]
@@ -146,12 +154,12 @@ def set_points(
         elif mp in ("contact", "pause"):
             kw = dict(
                 stiffness_n_m=(K_X_N_M, 0.0, K_Z_N_M),
-                force_n=(stretch, p.f_push_contact_n / 2, 0.0),
+                force_n=(stretch, p.f_push_contact_n / 2 + bias, 0.0),
             )
         elif mp == "insertion":
             kw = dict(
                 stiffness_n_m=(K_X_N_M, 0.0, K_Z_N_M),
-                force_n=(stretch, 0.0, 0.0),
+                force_n=(stretch, bias, 0.0),
                 profile=p.profile,
                 profile_axis=1,
                 profile_f_max_n=p.F_push_n / 2,

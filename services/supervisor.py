@@ -128,6 +128,11 @@ VISION_MIN_FRAMES = 4
 VISION_WAIT_S = 0.5
 SHAPES_KEPT = 64  # vision frames the link holds (2 s at 30 Hz)
 FORCE_TOUCH_N = 1.0  # truth: the cable touched a clip harder than this
+# Each arm's preload along y before the push: averaged over this many polls
+# (POLL_S apart: ~40 ms, the arms' 0.15 N noise down to ~0.03 N), bounded.
+PRELOAD_POLLS = 20
+PRELOAD_MAX_S = 0.1  # of sim time, should the polls come slower
+PRELOAD_MAX_N = 4.0
 DEFAULT_RANGES = Ranges(h_lo_m=-0.002, h_hi_m=0.002, F_lo_n=15.0, F_hi_n=20.0)
 NOMINAL = SkillParams()  # the baseline's fixed parameters: height 0, F_push 20 N
 
@@ -280,6 +285,13 @@ class Link:
             fz = sum(float(s.O_F_ext_hat_K[2]) for s in self.states.values())
             fc = sum(float(np.dot(ay, s.O_F_ext_hat_K[:3])) for s in self.states.values())
         return fz, fc
+
+    def pushes(self, frame: FixtureFrame) -> dict[str, float]:
+        """Per arm, O_F_ext_hat_K along the insertion axis: the force it exerts there [N]."""
+        self.pull()
+        ay = insertion_axis(frame.quat_wxyz)
+        with self.lock:
+            return {a: float(np.dot(ay, s.O_F_ext_hat_K[:3])) for a, s in self.states.items()}
 
     def speed(self) -> float:
         self.pull()
@@ -535,6 +547,20 @@ class Supervisor:
         half = (h["right"][0] - h["left"][0]) / 2
         return replace(p, half_span_m=float(np.clip(half, HALF_SPAN_MIN_M, HALF_SPAN_MAX_M)))
 
+    def _preload(self) -> dict[str, float]:
+        """Per arm, the force it exerts along y while the stretch holds it (the route's pull)."""
+        acc: dict[str, list[float]] = {}
+
+        def sampled() -> bool:
+            for a, f in self.link.pushes(self.frame).items():
+                acc.setdefault(a, []).append(f)
+            return min(len(v) for v in acc.values()) >= PRELOAD_POLLS
+
+        self._until(sampled, PRELOAD_MAX_S)
+        out = {a: float(np.clip(np.mean(v), -PRELOAD_MAX_N, PRELOAD_MAX_N)) for a, v in acc.items()}
+        logger.info("preload along y: %s", ", ".join(f"{a} {v:+.1f} N" for a, v in sorted(out.items())))
+        return out
+
     def _fixed(self, p: SkillParams, n: int) -> None:
         self._send("fixed", p, n, hold_y_m=self._hands_y())
 
@@ -550,8 +576,9 @@ class Supervisor:
         self._set(iteration=iteration, height_m=height_m, F_push_n=F_push_n, zeta=(0,), mp="")
         p = self._approach_and_stretch(self._params(height_m, F_push_n), n)
         y0 = self._mean_y()
-        self._send("contact", p, n)
-        pause = self._arm("pause", p, n, (0, 1))
+        preload = self._preload()
+        self._send("contact", p, n, preload_y_n=preload)
+        pause = self._arm("pause", p, n, (0, 1), preload_y_n=preload)
         self._until(
             lambda: self.link.in_force(pause) or self._mean_y() - y0 > CONTACT_TRAVEL_LIMIT_M,
             CONTACT_TIME_LIMIT_S,
@@ -567,7 +594,7 @@ class Supervisor:
                 PAUSE_MAX_S,
             )
             y_ins = self._mean_y()
-            self._send("insertion", p, n)
+            self._send("insertion", p, n, preload_y_n=preload)
             # With no stiffness along y, the fixed MP's y target holds nothing.
             fixed = self._arm("fixed", p, n, (0, 1, 0), hold_y_m=self._hands_y())
             record: deque[tuple[float, float]] = deque(maxlen=FORCE_RECORD_SAMPLES)

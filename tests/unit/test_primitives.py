@@ -1,4 +1,4 @@
-"""The MPs that move the hands from where they are: retreat and lift (common/primitives.py)."""
+"""The MPs' set-points (common/primitives.py): those that move the hands from where they are, the preload."""
 
 from __future__ import annotations
 
@@ -47,3 +47,21 @@ def test_object_coords_takes_one_point_or_many_and_inverts_the_frame() -> None:
     for w, loc in zip(world, local, strict=True):
         assert object_coords(frame, w).shape == (3,)
         np.testing.assert_allclose(object_coords(frame, w), loc, atol=1e-12)
+
+
+PRELOAD = {"left": -2.3, "right": 2.1}
+
+
+@pytest.mark.parametrize("mp", ["contact", "pause", "insertion"])
+def test_a_preload_adds_to_each_arms_push_along_y_only(mp: str) -> None:
+    plain, loaded = by_arm(mp), by_arm(mp, preload_y_n=PRELOAD)
+    for arm in ("left", "right"):
+        np.testing.assert_allclose(loaded[arm].force_n[1] - plain[arm].force_n[1], PRELOAD[arm])
+        np.testing.assert_array_equal(loaded[arm].force_n[[0, 2]], plain[arm].force_n[[0, 2]])
+        assert loaded[arm].profile_f_max_n == plain[arm].profile_f_max_n
+
+
+@pytest.mark.parametrize("mp", ["approach", "stretch", "retreat"])
+def test_the_other_mps_ignore_the_preload(mp: str) -> None:
+    for arm, c in by_arm(mp, preload_y_n=PRELOAD).items():
+        np.testing.assert_array_equal(c.force_n, by_arm(mp)[arm].force_n)
