@@ -62,13 +62,16 @@ from common.primitives import ARMS, RETREAT_SPEED_M_S, FixtureFrame, SkillParams
 from common.setpoints import armed, mp_command
 from services.core.supervisor import (
     DEFAULT_LIMITS,
+    LIMIT_EVENTS,
     MP,
     Attempt,
+    Event,
     Outcome,
     Ranges,
     ResampleRule,
     Seen,
     cable_y_at_clip,
+    next_mp,
     passed_clip,
     sample,
     update,
@@ -99,6 +102,7 @@ CONTACT_TIME_LIMIT_S = DEFAULT_LIMITS[MP.CONTACT].time_s
 CONTACT_TRAVEL_LIMIT_M = DEFAULT_LIMITS[MP.CONTACT].displacement_m
 PAUSE_MIN_S = 0.3
 PAUSE_MAX_S = DEFAULT_LIMITS[MP.PAUSE].time_s
+PAUSE_TRAVEL_LIMIT_M = DEFAULT_LIMITS[MP.PAUSE].displacement_m
 INSERTION_TRAVEL_LIMIT_M = DEFAULT_LIMITS[MP.INSERTION].displacement_m
 STILL_M_S = 0.002
 SETTLED_FOR_S = 0.1  # baseline: the contact MP ends once the hands were still this long
@@ -135,6 +139,30 @@ PRELOAD_MAX_S = 0.1  # of sim time, should the polls come slower
 PRELOAD_MAX_N = 4.0
 DEFAULT_RANGES = Ranges(h_lo_m=-0.002, h_hi_m=0.002, F_lo_n=15.0, F_hi_n=20.0)
 NOMINAL = SkillParams()  # the baseline's fixed parameters: height 0, F_push 20 N
+
+
+@dataclass
+class _AttemptRun:
+    """What one attempt's MPs learn on the way, for the next MP and the result."""
+
+    n: int
+    height_m: float
+    F_push_n: float
+    p: SkillParams
+    preload: dict[str, float] = field(default_factory=dict)
+    travel: float = 0.0  # hands' travel along y during the insertion
+    ratio: float = 0.0  # |f_z / f_c| at the end of the insertion
+    passed: bool = False  # the hands past the rear wall when the insertion ended
+    t_fixed: float | None = None  # sim time of the reflex to "fixed" (a detachment)
+    vision_y_m: float | None = None
+    seen: Seen | None = None
+    zeta: tuple[int, ...] = ()  # the estimator's, read once the forces were off
+
+    def result(self) -> Attempt:
+        return Attempt(
+            self.height_m, self.F_push_n, self.zeta, insertion_travel_m=self.travel,
+            vertical_ratio=self.ratio, passed_clip=self.passed, vision_y_m=self.vision_y_m, seen=self.seen,
+        )  # fmt: skip
 
 
 class Aborted(Exception):
@@ -528,14 +556,6 @@ class Supervisor:
             approach_m=self.base.approach_m,
         )
 
-    def _approach_and_stretch(self, p: SkillParams, n: int) -> SkillParams:
-        """The first two MPs of every attempt; returns ``p`` with the span the stretch reached."""
-        self._send("approach", p, n)
-        self._wait(APPROACH_SETTLE_S)
-        self._send("stretch", p, n)
-        self._wait(STRETCH_S)
-        return self._taut(p)
-
     def _taut(self, p: SkillParams) -> SkillParams:
         """After the stretch: hold the span the hands stretched the segment to.
 
@@ -570,75 +590,133 @@ class Supervisor:
     def attempt(self, n: int, height_m: float, F_push_n: float, iteration: int = 1) -> Attempt:
         """One clip-fixing iteration with the estimator (the paper's improved skill).
 
-        ``n`` is the attempt id the estimator keys zeta by (unique over the
-        route); ``iteration`` counts the attempts at this fixture.
+        Walks the skill's graph (``services.core.supervisor.TRANSITIONS``): each
+        MP runs until the event that ends it, and the table names the next MP,
+        up to DONE. ``n`` is the attempt id the estimator keys zeta by (unique
+        over the route); ``iteration`` counts the attempts at this fixture.
         """
         self._set(iteration=iteration, height_m=height_m, F_push_n=F_push_n, zeta=(0,), mp="")
-        p = self._approach_and_stretch(self._params(height_m, F_push_n), n)
+        run = _AttemptRun(n, height_m, F_push_n, self._params(height_m, F_push_n))
+        handlers: dict[MP, Callable[[_AttemptRun], Event]] = {
+            MP.APPROACH: self._mp_approach,
+            MP.STRETCH: self._mp_stretch,
+            MP.CONTACT: self._mp_contact,
+            MP.PAUSE: self._mp_pause,
+            MP.INSERTION: self._mp_insertion,
+            MP.FIXED: self._mp_fixed,
+            MP.RETREAT: self._mp_retreat,
+        }
+        mp = MP.APPROACH
+        while mp is not MP.DONE:
+            event = handlers[mp](run)
+            nxt = next_mp(mp, event)
+            if nxt is None:
+                raise RuntimeError(f"the skill's graph has no edge from {mp} on {event}")
+            if event in LIMIT_EVENTS:
+                logger.info("attempt %d: %s ended on its %s", n, mp, event.value.replace("_", " "))
+            logger.debug("attempt %d: %s -> %s on %s", n, mp, nxt, event)
+            mp = nxt
+        return run.result()
+
+    def _mp_approach(self, run: _AttemptRun) -> Event:
+        self._send("approach", run.p, run.n)
+        self._wait(APPROACH_SETTLE_S)
+        return Event.ARRIVED
+
+    def _mp_stretch(self, run: _AttemptRun) -> Event:
+        self._send("stretch", run.p, run.n)
+        self._wait(STRETCH_S)
+        run.p = self._taut(run.p)
+        if self.estimation:  # the prior skill pushes each arm with half of it
+            run.preload = self._preload()
+        return Event.STRETCHED
+
+    def _mp_contact(self, run: _AttemptRun) -> Event:
+        """Constant push until the estimator's establishment switches the sim to the pause."""
         y0 = self._mean_y()
-        preload = self._preload()
-        self._send("contact", p, n, preload_y_n=preload)
-        pause = self._arm("pause", p, n, (0, 1), preload_y_n=preload)
+        self._send("contact", run.p, run.n, preload_y_n=run.preload)
+        pause = self._arm("pause", run.p, run.n, (0, 1), preload_y_n=run.preload)
         self._until(
             lambda: self.link.in_force(pause) or self._mean_y() - y0 > CONTACT_TRAVEL_LIMIT_M,
             CONTACT_TIME_LIMIT_S,
         )
-        travel = 0.0
-        ratio = 0.0
-        passed = False
-        t_fixed: float | None = None  # sim time of the reflex to "fixed" (a detachment)
-        if self._switched("pause", pause, n):
-            t0 = self.link.sim_time()
-            self._until(
-                lambda: self.link.sim_time() - t0 >= PAUSE_MIN_S and self.link.speed() < STILL_M_S,
-                PAUSE_MAX_S,
-            )
-            y_ins = self._mean_y()
-            self._send("insertion", p, n, preload_y_n=preload)
-            # With no stiffness along y, the fixed MP's y target holds nothing.
-            fixed = self._arm("fixed", p, n, (0, 1, 0), hold_y_m=self._hands_y())
-            record: deque[tuple[float, float]] = deque(maxlen=FORCE_RECORD_SAMPLES)
+        if self._switched("pause", pause, run.n):
+            return Event.ESTABLISHED
+        self._fixed(run.p, run.n)  # forces off before the retreat
+        return Event.DISPLACEMENT_LIMIT if self._mean_y() - y0 > CONTACT_TRAVEL_LIMIT_M else Event.TIME_LIMIT
 
-            def detached_or_limit() -> bool:
-                record.append(self.link.vertical_and_insertion(self.frame))
-                return self.link.in_force(fixed) or self._mean_y() - y_ins > INSERTION_TRAVEL_LIMIT_M
+    def _mp_pause(self, run: _AttemptRun) -> Event:
+        """The push held until the hands are still (at least PAUSE_MIN_S)."""
+        t0, y0 = self.link.sim_time(), self._mean_y()
+        self._until(
+            lambda: (
+                (self.link.sim_time() - t0 >= PAUSE_MIN_S and self.link.speed() < STILL_M_S)
+                or self._mean_y() - y0 > PAUSE_TRAVEL_LIMIT_M
+            ),
+            PAUSE_MAX_S,
+        )
+        if self._mean_y() - y0 > PAUSE_TRAVEL_LIMIT_M:
+            self._fixed(run.p, run.n)
+            return Event.DISPLACEMENT_LIMIT
+        if self.link.speed() >= STILL_M_S:
+            self._fixed(run.p, run.n)
+            return Event.TIME_LIMIT
+        return Event.STILL
 
-            self._until(detached_or_limit, p.T_push_s + INSERTION_EXTRA_S)
-            travel = self._mean_y() - y_ins
-            fz = float(np.mean([r[0] for r in record])) if record else 0.0
-            fc = float(np.mean([r[1] for r in record])) if record else 0.0
-            ratio = fz / fc if abs(fc) > 1e-6 else 0.0
-            spec = self.scene.fixture(self.frame.name).spec
-            radius = self.scene.cable.cable.radius_m
-            if not self._switched("fixed", fixed, n):
-                self._fixed(p, n)
-                # Run to its displacement limit, the cable slid over the clip
-                # (no blockage stops hands that travel that far).
-                passed = passed_clip(self._mean_y(), spec.rear_wall_y_m, radius)
-                if passed:
-                    logger.info("insertion: %.0f mm, no detachment: over the clip", travel * 1e3)
-            else:
-                t_fixed = self.link.sim_time()
-                hold_y = self._mean_y()
-                passed = passed_clip(hold_y, spec.rear_wall_y_m, radius)
-                beyond = hold_y - (spec.rear_wall_y_m + radius)
-                logger.info(
-                    "detachment with the hands %.1f mm %s the rear wall%s", abs(beyond) * 1e3,
-                    "past" if beyond > 0 else "short of", ": the cable went over the clip" if passed else "",
-                )  # fmt: skip
-        else:
-            self._fixed(p, n)
+    def _mp_insertion(self, run: _AttemptRun) -> Event:
+        """The rising push until the estimator's detachment switches the sim to "fixed"."""
+        p, n = run.p, run.n
+        y_ins = self._mean_y()
+        self._send("insertion", p, n, preload_y_n=run.preload)
+        # With no stiffness along y, the fixed MP's y target holds nothing.
+        fixed = self._arm("fixed", p, n, (0, 1, 0), hold_y_m=self._hands_y())
+        record: deque[tuple[float, float]] = deque(maxlen=FORCE_RECORD_SAMPLES)
+
+        def detached_or_limit() -> bool:
+            record.append(self.link.vertical_and_insertion(self.frame))
+            return self.link.in_force(fixed) or self._mean_y() - y_ins > INSERTION_TRAVEL_LIMIT_M
+
+        self._until(detached_or_limit, p.T_push_s + INSERTION_EXTRA_S)
+        run.travel = self._mean_y() - y_ins
+        fz = float(np.mean([r[0] for r in record])) if record else 0.0
+        fc = float(np.mean([r[1] for r in record])) if record else 0.0
+        run.ratio = fz / fc if abs(fc) > 1e-6 else 0.0
+        spec = self.scene.fixture(self.frame.name).spec
+        radius = self.scene.cable.cable.radius_m
+        hold_y = self._mean_y()
+        run.passed = passed_clip(hold_y, spec.rear_wall_y_m, radius)
+        if self._switched("fixed", fixed, n):
+            run.t_fixed = self.link.sim_time()
+            beyond = hold_y - (spec.rear_wall_y_m + radius)
+            logger.info(
+                "detachment with the hands %.1f mm %s the rear wall%s", abs(beyond) * 1e3,
+                "past" if beyond > 0 else "short of", ": the cable went over the clip" if run.passed else "",
+            )  # fmt: skip
+            return Event.DETACHED
+        self._fixed(p, n)
+        if run.travel > INSERTION_TRAVEL_LIMIT_M:
+            # No blockage stops hands that travel that far: the cable slid over the clip.
+            logger.info("insertion: %.0f mm, no detachment: over the clip", run.travel * 1e3)
+            return Event.DISPLACEMENT_LIMIT
+        return Event.TIME_LIMIT
+
+    def _mp_fixed(self, run: _AttemptRun) -> Event:
+        """Forces off after the detachment; settled if the checks agree the cable is in."""
+        assert run.t_fixed is not None
         self._wait(FIXED_S)
-        zeta = self.link.zeta(n)
-        self._set(zeta=zeta)
-        vision_y, seen = (None, None) if t_fixed is None or passed else self._check_by_vision(t_fixed)
-        a = Attempt(
-            height_m, F_push_n, zeta, insertion_travel_m=travel, vertical_ratio=ratio, passed_clip=passed,
-            vision_y_m=vision_y, seen=seen,
-        )  # fmt: skip
-        if a.outcome != Outcome.SUCCESS:
-            self._retreat(p, n)
-        return a
+        run.zeta = self.link.zeta(run.n)
+        self._set(zeta=run.zeta)
+        if not run.passed:
+            run.vision_y_m, run.seen = self._check_by_vision(run.t_fixed)
+        return Event.SETTLED if run.result().outcome == Outcome.SUCCESS else Event.OVERRULED
+
+    def _mp_retreat(self, run: _AttemptRun) -> Event:
+        if run.t_fixed is None:  # from a limit: forces off, the estimator's last events come in
+            self._wait(FIXED_S)
+            run.zeta = self.link.zeta(run.n)
+            self._set(zeta=run.zeta)
+        self._retreat(run.p, run.n)
+        return Event.ARRIVED
 
     def _check_by_vision(self, since_s: float) -> tuple[float | None, Seen | None]:
         """After a detachment: where vision sees the cable cross the clip (y), and what that is.
@@ -674,7 +752,12 @@ class Supervisor:
     def baseline_attempt(self, n: int) -> Attempt:
         """The prior skill: velocity-ended contact, scheduled push, nominal parameters."""
         self._set(iteration=1, height_m=NOMINAL.height_m, F_push_n=NOMINAL.F_push_n, zeta=(), mp="")
-        p = self._approach_and_stretch(self._params(NOMINAL.height_m, NOMINAL.F_push_n), n)
+        run = _AttemptRun(
+            n, NOMINAL.height_m, NOMINAL.F_push_n, self._params(NOMINAL.height_m, NOMINAL.F_push_n)
+        )
+        self._mp_approach(run)
+        self._mp_stretch(run)
+        p = run.p
         y0 = self._mean_y()
         self._send("contact", p, n)
         still_since: list[float | None] = [None]

@@ -137,7 +137,8 @@ class Event(StrEnum):
     STILL = "still"  # hands' speed ~0
     DETACHED = "detached"  # estimator: zeta [0, 1, 0]
     REESTABLISHED = "reestablished"  # estimator: zeta [0, 1, 0, 1]
-    SETTLED = "settled"  # the fixed MP has held long enough
+    SETTLED = "settled"  # the fixed MP has held long enough, the cable in the pocket
+    OVERRULED = "overruled"  # the fixed MP: the hands past the clip or vision say it is not in
     TIME_LIMIT = "time_limit"
     DISPLACEMENT_LIMIT = "displacement_limit"
 
@@ -151,6 +152,7 @@ TRANSITIONS: dict[tuple[MP, Event], MP] = {
     (MP.INSERTION, Event.DETACHED): MP.FIXED,
     (MP.INSERTION, Event.REESTABLISHED): MP.RETREAT,
     (MP.FIXED, Event.SETTLED): MP.DONE,
+    (MP.FIXED, Event.OVERRULED): MP.RETREAT,
     (MP.RETREAT, Event.ARRIVED): MP.DONE,
 }
 LIMIT_EVENTS = (Event.TIME_LIMIT, Event.DISPLACEMENT_LIMIT)

@@ -50,6 +50,14 @@ def test_the_ideal_event_sequence_walks_approach_stretch_contact_pause_insertion
     assert path == [MP.APPROACH, MP.STRETCH, MP.CONTACT, MP.PAUSE, MP.INSERTION, MP.FIXED, MP.DONE]
 
 
+def test_a_detachment_the_checks_overrule_walks_on_to_the_retreat() -> None:
+    path = walk(
+        [Event.ARRIVED, Event.STRETCHED, Event.ESTABLISHED, Event.STILL, Event.DETACHED, Event.OVERRULED]
+    )
+    assert path == [MP.APPROACH, MP.STRETCH, MP.CONTACT, MP.PAUSE, MP.INSERTION, MP.FIXED, MP.RETREAT]
+    assert next_mp(MP.RETREAT, Event.ARRIVED) is MP.DONE
+
+
 def test_every_mp_but_retreat_exits_to_retreat_on_its_time_or_displacement_limit() -> None:
     for mp in (MP.APPROACH, MP.STRETCH, MP.CONTACT, MP.PAUSE, MP.INSERTION, MP.FIXED):
         assert next_mp(mp, Event.TIME_LIMIT) is MP.RETREAT
