@@ -574,7 +574,7 @@ class Supervisor:
         def sampled() -> bool:
             for a, f in self.link.pushes(self.frame).items():
                 acc.setdefault(a, []).append(f)
-            return min(len(v) for v in acc.values()) >= PRELOAD_POLLS
+            return bool(acc) and min(len(v) for v in acc.values()) >= PRELOAD_POLLS
 
         self._until(sampled, PRELOAD_MAX_S)
         out = {a: float(np.clip(np.mean(v), -PRELOAD_MAX_N, PRELOAD_MAX_N)) for a, v in acc.items()}
