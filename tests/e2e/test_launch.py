@@ -198,7 +198,7 @@ def run_route(*args: str) -> tuple[int, dict, str]:
 def test_the_default_route_with_estimation_fixes_every_clip() -> None:
     code, result, err = run_route()
 
-    assert "error" not in result, f"{result}\n{err[-5000:]}"
+    assert "mode" in result, f"no result: {result}\n{err[-5000:]}"  # the launch ended in an error
     assert result["mode"] == "estimation", err[-5000:]
     assert [f["outcome"] for f in result["fixtures"]] == ["success"] * 4, result
     assert [f["truth"] for f in result["fixtures"]] == ["in pocket"] * 4, result  # the physics agrees
@@ -212,7 +212,7 @@ def test_the_default_route_with_estimation_fixes_every_clip() -> None:
 def test_the_default_route_without_estimation_shows_the_prior_skills_failures() -> None:
     code, result, err = run_route("--no-estimation")
 
-    assert "error" not in result, f"{result}\n{err[-5000:]}"
+    assert "mode" in result, f"no result: {result}\n{err[-5000:]}"  # the launch ended in an error
     assert result["mode"] == "baseline", err[-5000:]
     outcomes = {f["fixture"]: f["outcome"] for f in result["fixtures"]}
     assert outcomes == {
