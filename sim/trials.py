@@ -164,7 +164,7 @@ def run_trial(spec: TrialSpec, scene: Scene | None = None, *, keep_states: bool 
     for _ in range(round((p.T_push_s + spec.insertion_extra_s) / dt)):
         snaps = tick(phase)
         if phase == 3 and spec.fix_on_pocket and rows[-1][7] > 0.5:
-            hold = {a: float(object_coords(frame, s.O_T_EE[:3, 3])[1]) for a, s in snaps.items()}
+            hold = {a: xyz[1] for a, xyz in hands_at(snaps).items()}
             command("fixed", hold_y_m=hold)
             phase = 4
     if spec.lift_after_m > 0.0:
