@@ -5,7 +5,8 @@ fixture, within 4 iterations per fixture on average. Each run writes a scene
 (the default Table III board with every fixture's ``dz_m`` set to one value),
 runs ``clipfix-launch --json --scene <it>`` as real processes (real-time sim
 clock unless ``--fast``: a free-running sim outpaces a loaded supervisor), and
-collects each fixture's outcome and iterations.
+collects each fixture's outcome and iterations; ``--logs DIR`` keeps each run's
+log (every process's, as the launcher prints them) as ``DIR/dz<+N>mm.log``.
 """
 
 from __future__ import annotations
@@ -37,9 +38,10 @@ def scene_with_dz(dz_m: float) -> str:
 
 def _attempt(a: dict[str, Any]) -> list[Any]:
     """One iteration, short: zeta, height [mm], F_push [N], |f_z / f_c|, vision's cable y at the
-    clip [mm] and where that is: "in front", "in the pocket", "behind" (None without a check)."""
+    clip [mm] and where that is: "in front", "in the pocket", "behind" (None without a check),
+    and the supervisor's diagnosis (the zeta, checked by the hands and vision)."""
     keys = ("zeta", "height_mm", "F_push_n", "vertical_ratio")
-    return [a[k] for k in keys] + [a.get("vision_y_mm"), a.get("seen")]
+    return [a[k] for k in keys] + [a.get("vision_y_mm"), a.get("seen"), a.get("diagnosis")]
 
 
 def _kept(f: dict[str, Any]) -> bool:
@@ -74,6 +76,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "services.launch", *fast, "--json", "--scene", str(path), "--seed", str(args.seed)
             )
             p = subprocess.run(argv, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+            if args.logs:
+                Path(args.logs).mkdir(parents=True, exist_ok=True)
+                (Path(args.logs) / f"dz{dz_mm:+.0f}mm.log").write_text(p.stderr)
             try:
                 result = json.loads(p.stdout)
             except json.JSONDecodeError:
