@@ -152,16 +152,18 @@ class _AttemptRun:
     preload: dict[str, float] = field(default_factory=dict)
     travel: float = 0.0  # hands' travel along y during the insertion
     ratio: float = 0.0  # |f_z / f_c| at the end of the insertion
-    passed: bool = False  # the hands past the rear wall when the insertion ended
+    passed: bool = False  # over the clip: the hands past its rear wall, and vision, if asked, agrees
     t_fixed: float | None = None  # sim time of the reflex to "fixed" (a detachment)
     vision_y_m: float | None = None
     seen: Seen | None = None
+    in_undetected: bool = False  # an MP ran to its limit, vision saw the cable in the pocket
     zeta: tuple[int, ...] = ()  # the estimator's, read once the forces were off
 
     def result(self) -> Attempt:
         return Attempt(
             self.height_m, self.F_push_n, self.zeta, insertion_travel_m=self.travel,
             vertical_ratio=self.ratio, passed_clip=self.passed, vision_y_m=self.vision_y_m, seen=self.seen,
+            in_undetected=self.in_undetected,
         )  # fmt: skip
 
 
@@ -193,6 +195,7 @@ class Link:
     grasp_failed: bool = False
     peaks: dict[str, float] = field(default_factory=dict)  # truth: largest cable force per clip
     in_pocket_now: dict[str, bool] = field(default_factory=dict)  # truth: every clip, latest sample
+    pocketed: bool = False  # truth: the watched clip held the cable at some sample since take_peaks
 
     def pull(self) -> None:
         """Take in the states and truth samples that arrived since the last call."""
@@ -203,12 +206,14 @@ class Link:
             for t in self.truth_inbox.drain():
                 self.on_truth(t)
 
-    def take_peaks(self) -> dict[str, float]:
-        """Each clip's largest cable force since the last call (truth, for the log)."""
+    def take_peaks(self) -> tuple[dict[str, float], bool]:
+        """Since the last call (truth, for the log): each clip's largest cable force, and
+        whether the watched clip's pocket held the cable at any sample."""
         self.pull()
         with self.lock:
             out, self.peaks = self.peaks, {}
-        return out
+            pocketed, self.pocketed = self.pocketed, False
+        return out, pocketed
 
     def on_state(self, m: ArmState) -> None:
         with self.lock:
@@ -245,6 +250,7 @@ class Link:
             i = m.clips.index(self.watch_clip)
             s = self.seen
             s["in_pocket"] = bool(m.in_pocket[i])  # the latest, not "ever"
+            self.pocketed = self.pocketed or bool(m.in_pocket[i])
             s["ever_in_pocket"] = s.get("ever_in_pocket", False) or bool(m.in_pocket[i])
             touched = bool(m.force_n[i] > FORCE_TOUCH_N)
             s["touched"] = s.get("touched", False) or touched
@@ -259,6 +265,7 @@ class Link:
         with self.lock:
             self.watch_clip = clip
             self.seen = {}
+            self.pocketed = False
 
     def truth_label(self) -> str:
         """What the physics says happened at the watched clip since ``watch``."""
@@ -356,6 +363,7 @@ class FixtureResult:
                     "passed_clip": a.passed_clip,
                     "vision_y_mm": None if a.vision_y_m is None else round(a.vision_y_m * 1e3, 2),
                     "seen": None if a.seen is None else a.seen.value,
+                    "in_undetected": a.in_undetected,
                 }
                 for a in self.attempts
             ],
@@ -657,7 +665,7 @@ class Supervisor:
         )
         if self._mean_y() - y0 > PAUSE_TRAVEL_LIMIT_M:
             self._fixed(run.p, run.n)
-            return Event.DISPLACEMENT_LIMIT
+            return Event.SEEN_IN if self._seen_in(run, MP.PAUSE) else Event.DISPLACEMENT_LIMIT
         if self.link.speed() >= STILL_M_S:
             self._fixed(run.p, run.n)
             return Event.TIME_LIMIT
@@ -682,26 +690,65 @@ class Supervisor:
         fc = float(np.mean([r[1] for r in record])) if record else 0.0
         run.ratio = fz / fc if abs(fc) > 1e-6 else 0.0
         spec = self.scene.fixture(self.frame.name).spec
-        radius = self.scene.cable.cable.radius_m
         hold_y = self._mean_y()
-        run.passed = passed_clip(hold_y, spec.rear_wall_y_m, radius)
+        run.passed = self._passed_clip(hold_y)
         if self._switched("fixed", fixed, n):
             run.t_fixed = self.link.sim_time()
-            beyond = hold_y - (spec.rear_wall_y_m + radius)
+            beyond = hold_y - (spec.rear_wall_y_m + self.scene.cable.cable.radius_m)
             logger.info(
                 "detachment with the hands %.1f mm %s the rear wall%s", abs(beyond) * 1e3,
                 "past" if beyond > 0 else "short of", ": the cable went over the clip" if run.passed else "",
             )  # fmt: skip
             return Event.DETACHED
         self._fixed(p, n)
+        if (run.passed or run.travel > INSERTION_TRAVEL_LIMIT_M) and self._seen_in(run, MP.INSERTION):
+            return Event.SEEN_IN
         if run.travel > INSERTION_TRAVEL_LIMIT_M:
-            # No blockage stops hands that travel that far: the cable slid over the clip.
-            logger.info("insertion: %.0f mm, no detachment: over the clip", run.travel * 1e3)
+            logger.info("insertion: %.0f mm, no detachment", run.travel * 1e3)
             return Event.DISPLACEMENT_LIMIT
         return Event.TIME_LIMIT
 
+    def _seen_in(self, run: _AttemptRun, mp: MP) -> bool:
+        """``mp`` ran to a limit with the hands gone on (forces off): is the cable in the pocket?
+
+        Hands that went on 2 cm after an establishment (the pause), or past the
+        rear wall with no detachment (the insertion), either took the cable
+        into the pocket unseen by the estimator (near the top of a clip's
+        opening the contact push alone opens it: C3 3-5 mm high, during the
+        pause, where no detachment is watched for), dragged it over the clip's
+        top, or bent the taut segment round the clip's front (blocked at the
+        base: the hands went 6 mm past C3's rear wall under a 20 N push).
+        Where the hands are cannot tell these apart; where the cable crosses
+        the clip can (``services.core.supervisor``, module notes). True: seen
+        in the pocket, the attempt goes on to fixed. Otherwise seen behind,
+        with the hands past the wall, is over the clip; in front, a blockage;
+        without vision the hands decide as before.
+        """
+        t = self.link.sim_time()
+        run.vision_y_m, run.seen = self._check_by_vision(t)
+        if run.seen == Seen.POCKET:
+            logger.info("%s: the clip took the cable with no detachment detected (vision: in the pocket)", mp)
+            run.in_undetected = True
+            run.t_fixed = t
+            return True
+        if run.seen is not None:
+            run.passed = run.seen == Seen.BEHIND and self._passed_clip()
+        logger.info(
+            "%s: the hands went on, the cable %s", mp,
+            "over the clip" if run.passed else "not seen" if run.seen is None
+            else f"{run.seen.value}: blocked (bent round the clip)",
+        )  # fmt: skip
+        return False
+
+    def _passed_clip(self, hands_y_m: float | None = None) -> bool:
+        """Are the hands (now, or at ``hands_y_m``) past the active clip's rear wall?"""
+        spec = self.scene.fixture(self.frame.name).spec
+        y = self._mean_y() if hands_y_m is None else hands_y_m
+        return passed_clip(y, spec.rear_wall_y_m, self.scene.cable.cable.radius_m)
+
     def _mp_fixed(self, run: _AttemptRun) -> Event:
-        """Forces off after the detachment; settled if the checks agree the cable is in."""
+        """Forces off after the detachment (or an MP that ran on with the cable seen in);
+        settled if the checks agree the cable is in."""
         assert run.t_fixed is not None
         self._wait(FIXED_S)
         run.zeta = self.link.zeta(run.n)
@@ -796,8 +843,7 @@ class Supervisor:
         through the open top its pocket then had behind the hinges; the clips
         have a roof there now.)
         """
-        spec = self.scene.fixture(self.frame.name).spec
-        behind = passed_clip(self._mean_y(), spec.rear_wall_y_m, self.scene.cable.cable.radius_m)
+        behind = self._passed_clip()
         z0 = self._mean_z()
         if behind:
             logger.info(
@@ -829,9 +875,10 @@ class Supervisor:
             h, f = sample(r, self.rng)
             a = self.attempt(first_attempt + i, h, f, iteration=i + 1)
             attempts.append(a)
-            peaks = ", ".join(f"{k} {v:.1f} N" for k, v in sorted(self.link.take_peaks().items()))
-            logger.info("%s attempt %d: zeta %s -> %s (truth, peak clip forces: %s)",
-                        name, i + 1, list(a.zeta), a.outcome.value, peaks)  # fmt: skip
+            peaks, pocketed = self.link.take_peaks()
+            logger.info("%s attempt %d: zeta %s -> %s (truth: the cable %s the pocket; peak clip forces: %s)",
+                        name, i + 1, list(a.zeta), a.outcome.value, "entered" if pocketed else "never in",
+                        ", ".join(f"{k} {v:.1f} N" for k, v in sorted(peaks.items())))  # fmt: skip
             if a.outcome == Outcome.SUCCESS:
                 return FixtureResult(name, clip, attempts, "success", self.link.truth_label())
             r = update(r, a, self.rule)
@@ -940,7 +987,7 @@ class Supervisor:
             results.append(res)
             attempt_id += max(1, len(res.attempts))
             self._set(message=f"{name}: {res.outcome}")
-            logger.info("%s (%s): %s after %d iteration(s); truth: %s",
+            logger.info("%s (%s): %s (%d iteration(s)); truth: %s",
                         name, res.clip, res.outcome, len(res.attempts), res.truth)  # fmt: skip
             if res.outcome.startswith("no path"):
                 break
@@ -988,7 +1035,8 @@ def format_table(result: dict) -> str:
     for f in result.get("fixtures", []):
         per = "; ".join(
             f"{a['zeta'] or '-'} ({a['height_mm']:+.1f} mm, {a['F_push_n']:.1f} N"
-            + (f", vision: {a['seen']})" if a.get("seen") not in (None, Seen.POCKET.value) else ")")
+            + (f", vision: {a['seen']}" if a.get("seen") not in (None, Seen.POCKET.value) else "")
+            + (", in, no detachment detected)" if a.get("in_undetected") else ")")
             for a in f.get("attempts", [])
         )
         rows.append(

@@ -33,6 +33,20 @@ cable went over the clip: a missed contact, as with the hands past it. Measured 
 the clip (single frames: +4.3 mm at least, +0.4 mm at most), against 2 mm
 vision noise. Without vision (no fresh shape) zeta decides alone.
 
+A pause that runs to its displacement limit (the hands went on 2 cm after the
+establishment), or an insertion that ends on a limit with the hands past the
+rear wall, is read by vision the same way. Near the top of a clip's opening
+the contact push alone can open it: the cable snaps in during the pause, where
+no detachment is watched for, and the hands run on (C3 3-5 mm high, seen 4
+times in one sweep, vision +16 to +17 mm, the truth in the pocket). And a
+cable blocked at the base lets the hands go past the rear wall: the taut
+segment bends round the clip's front (C3 5 mm low under a 20 N push). Seen in
+the pocket, the MP leads to fixed (``SEEN_IN``) and the attempt is a success
+(``in_undetected``) though zeta is ``[0, 1]``; seen behind with the hands past
+the wall, the cable went over the clip: a missed contact; in front, an entry
+blockage. Without vision the hands decide (past the wall at the insertion's
+end: a miss; the pause: a blockage).
+
 Re-sampling (Algorithm 1's ``SampleParam``): the hand height ``x_h^z`` and
 ``F_push`` are drawn from uniform ranges with a seeded generator; after each
 failed attempt the ranges move by the anomaly:
@@ -139,6 +153,7 @@ class Event(StrEnum):
     REESTABLISHED = "reestablished"  # estimator: zeta [0, 1, 0, 1]
     SETTLED = "settled"  # the fixed MP has held long enough, the cable in the pocket
     OVERRULED = "overruled"  # the fixed MP: the hands past the clip or vision say it is not in
+    SEEN_IN = "seen_in"  # pause or insertion at a limit, no detachment: vision sees the cable in the pocket
     TIME_LIMIT = "time_limit"
     DISPLACEMENT_LIMIT = "displacement_limit"
 
@@ -149,7 +164,9 @@ TRANSITIONS: dict[tuple[MP, Event], MP] = {
     (MP.STRETCH, Event.STRETCHED): MP.CONTACT,
     (MP.CONTACT, Event.ESTABLISHED): MP.PAUSE,
     (MP.PAUSE, Event.STILL): MP.INSERTION,
+    (MP.PAUSE, Event.SEEN_IN): MP.FIXED,
     (MP.INSERTION, Event.DETACHED): MP.FIXED,
+    (MP.INSERTION, Event.SEEN_IN): MP.FIXED,
     (MP.INSERTION, Event.REESTABLISHED): MP.RETREAT,
     (MP.FIXED, Event.SETTLED): MP.DONE,
     (MP.FIXED, Event.OVERRULED): MP.RETREAT,
@@ -269,15 +286,19 @@ class Attempt:
     passed_clip: bool = False  # the hands were past the clip's rear wall when the insertion ended
     vision_y_m: float | None = None  # median cable y at the clip's mid-plane over the fixed MP
     seen: Seen | None = None  # where vision saw the cable at that y; None: no vision
+    in_undetected: bool = False  # an MP at its limit, no detachment, the cable seen in the pocket
 
     @property
     def outcome(self) -> Outcome:
         """The diagnosis of zeta, checked: a detachment with the hands past the clip or
         the cable seen behind it is a miss, one with the cable seen in front of the
-        clip a false detachment."""
+        clip a false detachment; an establishment after which the clip took the
+        cable unseen by the estimator (seen in the pocket) is a success."""
         if self.passed_clip:
             return Outcome.MISSED_CONTACT
         o = diagnose(self.zeta)
+        if self.in_undetected and o == Outcome.ENTRY_BLOCKAGE and self.seen == Seen.POCKET:
+            return Outcome.SUCCESS
         if o == Outcome.SUCCESS and self.seen == Seen.BEHIND:
             return Outcome.MISSED_CONTACT
         if o == Outcome.SUCCESS and self.seen == Seen.FRONT:

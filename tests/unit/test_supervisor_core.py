@@ -237,6 +237,24 @@ def test_vision_overrules_a_detachment_with_the_cable_in_front_or_behind_the_cli
     assert Attempt(0.0, 18.0, (0, 1, 0), passed_clip=True, seen=Seen.FRONT).outcome is Outcome.MISSED_CONTACT
 
 
+def test_an_mp_that_ran_on_with_the_cable_seen_in_the_pocket_leads_to_fixed_and_succeeds() -> None:
+    path = walk([Event.ARRIVED, Event.STRETCHED, Event.ESTABLISHED, Event.SEEN_IN, Event.SETTLED])
+    assert path == [MP.APPROACH, MP.STRETCH, MP.CONTACT, MP.PAUSE, MP.FIXED, MP.DONE]
+    assert next_mp(MP.INSERTION, Event.SEEN_IN) is MP.FIXED
+    taken = Attempt(0.004, 16.0, (0, 1), vision_y_m=0.016, seen=Seen.POCKET, in_undetected=True)
+    assert taken.outcome is Outcome.SUCCESS
+    assert update(START, taken, RULE) == START
+    # Only an MP that ran on, and only with the cable seen in the pocket, turns [0, 1] into a success.
+    assert Attempt(0.004, 16.0, (0, 1), seen=Seen.POCKET).outcome is Outcome.ENTRY_BLOCKAGE
+    front = Attempt(0.004, 16.0, (0, 1), seen=Seen.FRONT, in_undetected=True)
+    assert front.outcome is Outcome.ENTRY_BLOCKAGE
+    assert Attempt(0.004, 16.0, (0, 1), in_undetected=True).outcome is Outcome.ENTRY_BLOCKAGE  # no vision
+    # Seen behind, with the hands past the clip: over it, a miss.
+    over = Attempt(0.009, 16.0, (0, 1), seen=Seen.BEHIND, passed_clip=True)
+    assert over.outcome is Outcome.MISSED_CONTACT
+    assert update(START, over, RULE).h_hi_m == pytest.approx(0.009 - RULE.step_m)
+
+
 def scripted_u_clip(dz_m: float, h_m: float, f_n: float) -> Attempt:
     """A U clip as measured on the route: its far finger stops a cable 4-6 mm too high."""
     rel = h_m - dz_m
