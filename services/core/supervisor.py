@@ -283,7 +283,7 @@ class Attempt:
     zeta: tuple[int, ...]
     insertion_travel_m: float = 0.0  # hands' travel along y during the insertion MP
     vertical_ratio: float = 0.0  # |f_z / f_c| of the arms' estimate at the end of the insertion
-    passed_clip: bool = False  # the hands were past the clip's rear wall when the insertion ended
+    passed_clip: bool = False  # over the clip: the hands past its rear wall (vision, if asked, agrees)
     vision_y_m: float | None = None  # median cable y at the clip's mid-plane over the fixed MP
     seen: Seen | None = None  # where vision saw the cable at that y; None: no vision
     in_undetected: bool = False  # an MP at its limit, no detachment, the cable seen in the pocket
