@@ -67,6 +67,9 @@ def tally(fixtures: list[dict[str, Any]]) -> dict[str, int]:
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     runs: list[dict[str, Any]] = []
+    logs = Path(args.logs) if args.logs else None
+    if logs is not None:
+        logs.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="clipfix-sweep-") as tmp:
         for dz_mm in args.dz_mm or DEFAULT_DZ_MM:
             path = Path(tmp) / f"dz{dz_mm:+.0f}mm.toml"
@@ -76,9 +79,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 "services.launch", *fast, "--json", "--scene", str(path), "--seed", str(args.seed)
             )
             p = subprocess.run(argv, capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
-            if args.logs:
-                Path(args.logs).mkdir(parents=True, exist_ok=True)
-                (Path(args.logs) / f"dz{dz_mm:+.0f}mm.log").write_text(p.stderr)
+            if logs is not None:
+                (logs / f"dz{dz_mm:+.0f}mm.log").write_text(p.stderr)
             try:
                 result = json.loads(p.stdout)
             except json.JSONDecodeError:

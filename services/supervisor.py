@@ -766,14 +766,15 @@ class Supervisor:
         return Event.ARRIVED
 
     def _check_by_vision(self, since_s: float) -> tuple[float | None, Seen | None]:
-        """After a detachment: where vision sees the cable cross the clip (y), and what that is.
+        """After a detachment, or an MP that ran on: where vision sees the cable cross the
+        clip (y), and what that is.
 
-        Takes the frames observed from ``VISION_SETTLE_S`` after the switch,
+        Takes the frames observed from ``VISION_SETTLE_S`` after ``since_s``,
         waiting for ``VISION_MIN_FRAMES`` of them; (None, None) when vision is
         silent (no fresh shape: a cell run without the vision stub).
         """
         if self._recent_shape() is None:
-            logger.info("vision: no recent shape, the detachment stands on zeta alone")
+            logger.info("vision: no recent shape, zeta and the hands decide alone")
             return None, None
         t0 = since_s + VISION_SETTLE_S
         self._until(lambda: len(self.link.shapes_since(t0)) >= VISION_MIN_FRAMES, VISION_WAIT_S)
@@ -784,7 +785,7 @@ class Supervisor:
         ]
         if len(ys) < VISION_MIN_FRAMES:
             logger.info(
-                "vision: %d frame(s) cross the clip, too few: the detachment stands on zeta alone", len(ys)
+                "vision: %d frame(s) cross the clip, too few: zeta and the hands decide alone", len(ys)
             )
             return None, None
         y = float(np.median(ys))
