@@ -12,7 +12,7 @@ instead, so a cable that snaps in is pushed on into the rear wall: the
 overforce the estimator exists to prevent.
 
     clipfix-demo                      # C3 at P4 (δz = 0), nominal height: zeta [0, 1, 0]
-    clipfix-demo --fixture P2         # C1 with δz = +3 mm: entry blockage, zeta [0, 1]
+    clipfix-demo --fixture P2         # C1 with δz = +5 mm: entry blockage, zeta [0, 1]
     clipfix-demo --fixture P1         # U1 with δz = -10 mm: missed contact, zeta [0]
 """
 

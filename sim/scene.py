@@ -1,7 +1,7 @@
 """The cell's scene: arms, harness board, fixtures, cable; defaults and the TOML loader.
 
 Defaults are the paper's Table III board (four fixtures P1..P4 with the offsets
-U1 δz = -10 mm, C1 δz = +3 mm, C3 δz = +5 mm, C3 δz = 0). A TOML scene file
+U1 δz = -10 mm, C1 δz = +5 mm, C3 δz = +5 mm, C3 δz = 0). A TOML scene file
 overrides any part of it; see ``sim/assets/table3.toml`` for every key.
 """
 
@@ -182,7 +182,7 @@ class Scene:
     fixtures: tuple[Fixture, ...] = (
         Fixture("P1", "U1", (0.52, 0.165), dz_m=-0.010),
         # C clips open in different directions (the paper's C1..C3 differ so).
-        Fixture("P2", "C1", (0.56, 0.055), yaw_deg=-100.0, dz_m=0.003),
+        Fixture("P2", "C1", (0.56, 0.055), yaw_deg=-100.0, dz_m=0.005),
         Fixture("P3", "C3", (0.52, -0.055), yaw_deg=-80.0, dz_m=0.005),
         Fixture("P4", "C3", (0.56, -0.165), dz_m=0.0),
     )

@@ -17,7 +17,7 @@ RUN_TIMEOUT_S = 240.0
 
 @pytest.mark.parametrize(
     ("fixture", "first_anomaly"),
-    [("P2", (0, 1)), ("P1", (0,))],  # C1 at dz = +3 mm: blocked; U1 at dz = -10 mm: missed
+    [("P2", (0, 1)), ("P1", (0,))],  # C1 at dz = +5 mm: blocked; U1 at dz = -10 mm: missed
 )
 def test_the_supervisor_corrects_the_unseen_offset_until_zeta_is_0_1_0(
     sim_factory, bus_to, fixture: str, first_anomaly: tuple[int, ...]
