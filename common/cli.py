@@ -233,3 +233,79 @@ def request_short_slice(us: int = SHORT_SLICE_US) -> bool:
         return False
     log.info("scheduler slice %d us (was %d us)", us, before // 1000)
     return True
+
+
+# --------------------------------------------------------------------------- CPU wake-up latency
+
+# Linux's PM QoS interface for the CPUs' wake-up latency: while a process holds
+# it open with a value written, no idle CPU enters a state slower to leave
+# than that (Documentation/power/pm_qos_interface.rst). Real-time Linux setups
+# for robot arms ask for 0; so do the two 1 kHz processes, best effort.
+CPU_LATENCY_FILE = "/dev/cpu_dma_latency"
+CPU_LATENCY_US = 0
+CPU_LATENCY_US_MAX = 2_000_000_000  # what fits the s32 the kernel takes
+
+
+def add_cpu_latency(parser: argparse.ArgumentParser) -> None:
+    """``--cpu-latency-us`` (see :class:`CpuLatencyRequest`)."""
+    parser.add_argument(
+        "--cpu-latency-us",
+        type=int,
+        default=CPU_LATENCY_US,
+        help="ask Linux to keep every idle CPU able to wake within this many us while this "
+        f"process runs ({CPU_LATENCY_FILE}; default {CPU_LATENCY_US}: idle CPUs poll instead of "
+        "halting; refused without root, then it runs on), -1 not to ask",
+    )
+
+
+class CpuLatencyRequest:
+    """Hold a PM QoS CPU wake-up latency request for the ``with`` block (``us`` < 0: none).
+
+    A sample sent to a process whose CPU is idle waits for that CPU to wake;
+    on a virtual machine a halted virtual CPU wakes through the host, tens to
+    hundreds of microseconds. With 0, idle CPUs poll instead. Measured on the
+    2-CPU VM (``clipfix-bench system``, 63 reactions each): the estimator's
+    detection p50 0.48 -> 0.38 ms, switches in the very next tick 16 -> 32.
+    The cost: an idle CPU keeps spinning (on a VM, its host core stays busy).
+    The kernel drops the request when the file closes, also when the process
+    dies. Refused (not root, no such file, another OS): logged, and the
+    process runs on, as libfranka's ``RealtimeConfig::kIgnore`` would.
+
+    Raises:
+        ConfigError: ``us`` is not an int within [-1, ``CPU_LATENCY_US_MAX``].
+    """
+
+    def __init__(self, us: int = CPU_LATENCY_US, path: str = CPU_LATENCY_FILE) -> None:
+        if not (type(us) is int and -1 <= us <= CPU_LATENCY_US_MAX):
+            raise ConfigError("cpu_latency_us", us, f"must be an int within [-1, {CPU_LATENCY_US_MAX}]")
+        self.us = us
+        self.path = path
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def __enter__(self) -> CpuLatencyRequest:
+        if self.us < 0:
+            return self
+        log = logging.getLogger("clipfix")
+        try:
+            fd = os.open(self.path, os.O_WRONLY)
+        except OSError as exc:
+            log.info("no CPU wake-up latency request (%s): idle CPUs may sleep deeper", exc)
+            return self
+        try:
+            os.write(fd, self.us.to_bytes(4, sys.byteorder, signed=True))
+        except OSError as exc:
+            os.close(fd)
+            log.warning("could not request a %d us CPU wake-up latency: %s", self.us, exc)
+            return self
+        self._fd = fd
+        log.info("CPU wake-up latency held at %d us (%s)", self.us, self.path)
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None

@@ -22,7 +22,16 @@ from collections import deque
 import numpy as np
 
 from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import SHORT_SLICE_US, add_log_level, freeze_gc, refuse, request_short_slice, start_logging
+from common.cli import (
+    SHORT_SLICE_US,
+    CpuLatencyRequest,
+    add_cpu_latency,
+    add_log_level,
+    freeze_gc,
+    refuse,
+    request_short_slice,
+    start_logging,
+)
 from common.errors import ClipFixError
 from common.keys import Keys
 from common.messages import (
@@ -249,6 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="scheduler slice to ask Linux for, for its threads and the bus's [us], 0 for the "
         f"kernel's default (default {SHORT_SLICE_US}: a woken thread runs at once)",
     )
+    add_cpu_latency(p)
     add_log_level(p)
     add_bus_arguments(p)
     return p
@@ -261,13 +271,14 @@ def main(argv: list[str] | None = None) -> int:
         keys = Keys(args.cell)
         config = EstimatorConfig(window_s=args.window_ms * 1e-3, E=args.E, Z=args.Z, F_c_n=args.F_c)
         bus_config = BusConfig.from_args(args)
+        cpu_latency = CpuLatencyRequest(args.cpu_latency_us)
         if args.slice_us:
             request_short_slice(args.slice_us)  # before the bus: its threads inherit it
     except ClipFixError as exc:
         return refuse("clipfix-estimator", exc)
     logger.info("config %s", config)
     logger.info("bus %s, cell %s", bus_config, args.cell)
-    with Shutdown() as shutdown, ZenohBus(bus_config) as bus:
+    with Shutdown() as shutdown, cpu_latency, ZenohBus(bus_config) as bus:
         node = EstimatorNode(bus, keys, config, rt_priority=args.rt_priority)
         freeze_gc()
         bus.declare_alive(keys.alive(ROLE, ROLE))

@@ -37,7 +37,7 @@ from common.bus import (
     ZenohBus,
     add_bus_arguments,
 )
-from common.cli import add_log_level, freeze_gc, refuse, start_logging
+from common.cli import CpuLatencyRequest, add_cpu_latency, add_log_level, freeze_gc, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import (
@@ -635,6 +635,7 @@ def build_parser() -> argparse.ArgumentParser:
         "clock, yielding to the bus threads, which is faster on a VM but takes the whole CPU: "
         "use it with --cpu (clipfix-launch does)",
     )
+    add_cpu_latency(p)
     add_log_level(p)
     add_bus_arguments(p, default_listen=(DEFAULT_ENDPOINT,), default_connect=())
     return p
@@ -665,6 +666,7 @@ def main(argv: list[str] | None = None) -> int:
         cpus = os.cpu_count() or 1
         if args.cpu is not None and not 0 <= args.cpu < cpus:
             raise ConfigError("cpu", args.cpu, f"must be a CPU of this machine, 0 to {cpus - 1}")
+        cpu_latency = CpuLatencyRequest(args.cpu_latency_us)
     except ClipFixError as exc:
         return refuse("clipfix-sim", exc)
     logger.info("scene %s: %s", scene.name, scene)
@@ -680,7 +682,7 @@ def main(argv: list[str] | None = None) -> int:
         run_on_cpu(args.cpu)  # before the bus: its threads start here and stay on it
     cell = Cell(scene, seed=args.seed)
     runner = CellRunner(cell)
-    with Shutdown() as shutdown, ZenohBus(config) as bus:
+    with Shutdown() as shutdown, cpu_latency, ZenohBus(config) as bus:
         server = SimServer(
             runner,
             bus,
