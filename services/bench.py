@@ -197,9 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument(
         "--runs",
         type=int,
-        default=24,
-        help="fresh cells, one clip fixing each (default 24: about 60 reactions, ~5 min, so that "
-        "the p99 is not simply the largest of a dozen)",
+        default=48,
+        help="fresh cells, one clip fixing each (default 48: about 125 reactions, ~10 min, so "
+        "that the p99 is not simply the largest: of 63, one VM stall alone decided it)",
     )
     y.add_argument(
         "--fixture",

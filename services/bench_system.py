@@ -505,6 +505,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "bench": "system",
         "n": len(samples),
         "reaction_ms": reaction,
+        # how many reflex reactions took longer than the target: the tail behind the p99
+        "above_target": sum(r > TARGET_REACTION_P99_MS * 1e6 for r in reflex),
         "ticks": _ticks(samples),
         "by_reflex": len(reflex),
         "reaction_state_ms": stats_ms([s.state_ns for s in samples]),
@@ -568,7 +570,10 @@ def summary(result: dict[str, Any]) -> str:
         lines.append(f"{'ticks, event tick -> switch':24s} {t['p50']:8d} {'':8s} {t['p99']:8d} {t['max']:8d}")
     verdict = "PASS" if result["pass"] else "FAIL"
     p99 = result["reaction_ms"]["p99"] if result["reaction_ms"] else float("nan")
-    lines.append(f"target: reaction p99 <= {result['target_ms']} ms: {verdict} (p99 {p99:.3f} ms)")
+    lines.append(
+        f"target: reaction p99 <= {result['target_ms']} ms: {verdict} (p99 {p99:.3f} ms; "
+        f"{result['above_target']} of {result['by_reflex']} above {result['target_ms']} ms)"
+    )
     if result["n"] < 100:
         lines.append(f"note: with n = {result['n']} the p99 is about the max; more --runs for a real tail")
     return "\n".join(lines)

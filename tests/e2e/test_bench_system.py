@@ -43,4 +43,5 @@ def test_one_run_at_the_nominal_fixture_reports_the_reactions_as_json() -> None:
     assert 0 <= result["by_reflex"] <= result["n"]
     assert isinstance(result["unmatched_events"], int)
     assert result["target_ms"] == 2.0
+    assert 0 <= result["above_target"] <= result["by_reflex"]
     assert isinstance(result["pass"], bool)
