@@ -66,7 +66,10 @@ def start_estimator_to(cell: Cell, recorder: str) -> Child:
 def recorded_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RecordedRun]:
     """One scripted clip fixing in P4 with sim, recorder and estimator as processes."""
     path = tmp_path_factory.mktemp("replay") / "run.cfxrec"
-    cell = start_sim("--start-fixture", FIXTURE, "--clock", "free")
+    # The real-time clock, as the cell runs: free-running, the sim ran ahead of an estimator
+    # slowed by the recorder beside it, and the scripted insertion's 4 s of sim time ended
+    # before the detachment came (online zeta (0, 1), once in a fresh-clone test run).
+    cell = start_sim("--start-fixture", FIXTURE)
     keys = cell.keys
     try:
         with ZenohBus(BusConfig(connect=(cell.endpoint,))) as bus:
