@@ -104,6 +104,19 @@ class Keys:
         """
         return self._key("estimator", "events", _segment("detector", detector))
 
+    def estimator_reflex(self, detector: str) -> str:
+        """The same events of one detector for the robot side's reflexes alone (never dropped).
+
+        The estimator sends each event here first, then on :meth:`estimator_event`.
+        A put costs per subscriber, in the publishing thread: measured in the
+        estimator (``clipfix-bench system``'s runs), the skill's event to its
+        three subscribers (sim, supervisor, bench) took 0.26-0.43 ms (p50) to
+        put, to the sim alone 0.15 ms, and the sim then drained it 0.48 instead
+        of 0.59-0.81 ms after it was made. Outside ``estimator/events/**``, so
+        no reader of all events takes it twice.
+        """
+        return self._key("estimator", "reflex", _segment("detector", detector))
+
     def estimator_events(self) -> str:
         """Contact events of every detector (wildcard; ``**`` also matches the one
         events key of recordings made before the keys were split by detector)."""

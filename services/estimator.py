@@ -84,6 +84,11 @@ class EstimatorNode:
         self._pub_evt = [
             bus.publisher(keys.estimator_event(name), express=True, drop=False) for name in DETECTORS
         ]
+        # The same events for the sim's reflexes alone, sent first: a put costs per
+        # subscriber, in this thread (``Keys.estimator_reflex``).
+        self._pub_reflex = [
+            bus.publisher(keys.estimator_reflex(name), express=True, drop=False) for name in DETECTORS
+        ]
         self._pub_status = bus.publisher(keys.estimator_status(), drop=False)
         self._subs = [
             # Inline: the 1 kHz state is processed on the thread that read it off the network.
@@ -126,10 +131,15 @@ class EstimatorNode:
         self.costs.append(time.perf_counter() - t0)
         self.processed += 1
         self.last_stamp_ns = t.stamp_ns
-        # Events first: the sim's reflexes wait on them, the indicators' readers do not.
+        # Events first: the sim's reflexes wait on them, the indicators' readers do not;
+        # and the reflexes' copies before everyone else's.
+        sent = []
         for d, state in out.events:
             self._event_seq += 1
             event = contact_event_of(self.core, t, d, state, self._event_seq, time.monotonic_ns())
+            self._pub_reflex[d].put(event)
+            sent.append((d, event))
+        for d, event in sent:
             self._pub_evt[d].put(event)
             if event.detector == SKILL_DETECTOR:
                 logger.info(

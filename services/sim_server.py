@@ -546,7 +546,7 @@ class SimServer:
     def _listen_for(self, detector: str) -> None:
         """Take ``detector``'s events from now on (a reflex is armed on it); once per detector."""
         if detector not in self._events_in:
-            key = self.keys.estimator_event(detector)
+            key = self.keys.estimator_reflex(detector)
             self._events_in[detector] = self.bus.queue(
                 key, maxlen=INBOX_DEPTH, keep_latest=False, expect=ContactEvent
             )

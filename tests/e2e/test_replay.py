@@ -13,7 +13,7 @@ import pytest
 
 from common.bus import BusConfig, InMemoryBus, InMemoryNetwork, ZenohBus
 from common.keys import Keys
-from common.messages import ArmState, Indicators, MPContext, decode, encode
+from common.messages import ArmState, ContactEvent, Indicators, MPContext, decode, encode
 from common.record import Record, RecordReader, RecordWriter
 from services.core.estimator import EstimatorConfig
 from services.estimator import EstimatorNode
@@ -253,6 +253,27 @@ def synthetic_run(path: Path, *, estimator_misses: int | None = None) -> Estimat
                 recorder.drain()
         recorder.close()
     return node
+
+
+def test_every_event_goes_to_the_reflexes_key_first_then_to_the_events_key() -> None:
+    """The sim's reflexes get each event before anyone else (``Keys.estimator_reflex``)."""
+    network = InMemoryNetwork()
+    sim, est_bus, spy = InMemoryBus(network), InMemoryBus(network), InMemoryBus(network)
+    heard: list[tuple[str, ContactEvent, bytes]] = []  # (which key, event, payload), in delivery order
+    for which, key in (("reflex", f"{KEYS.prefix}/estimator/reflex/*"), ("events", KEYS.estimator_events())):
+        spy.subscribe_raw(key, lambda k, d, which=which: heard.append((which, decode(d, ContactEvent), d)))
+    EstimatorNode(est_bus, KEYS, EstimatorConfig())  # type: ignore[arg-type]
+    states = {a: sim.publisher(KEYS.arm_state(a)) for a in ARMS}
+    sim.publisher(KEYS.supervisor_context()).put(context(1, "contact"))
+    for seq in range(INSERTION_SEQ):  # the contact MP: the cable meets the clip at tick 200
+        for arm in ARMS:
+            states[arm].put(arm_state(seq, arm, 3.0 if seq > 200 else 0.0, 3.0, 1))
+    reflex = [(e.seq, d) for which, e, d in heard if which == "reflex"]
+    assert any(e.detector == "cci" for _, e, _ in heard), "no skill event"
+    assert [(e.seq, d) for which, e, d in heard if which == "events"] == reflex  # the same, in order
+    for stamp in {e.stamp_ns for _, e, _ in heard}:  # a tick's reflex copies go out before its events
+        order = [which for which, e, _ in heard if e.stamp_ns == stamp]
+        assert order == sorted(order, key=("reflex", "events").index), order
 
 
 @pytest.fixture(scope="module")

@@ -156,7 +156,7 @@ def contact_event(attempt: int, zeta: list[int], detector: str = "cci") -> Conta
 def test_an_armed_set_point_waits_for_its_event_and_the_sim_switches_by_itself(sim_factory, bus_to) -> None:
     cell, bus, c = commanded_cell(sim_factory, bus_to)
     cmd = {a: bus.publisher(cell.keys.arm_command(a), drop=False) for a in ("left", "right")}
-    events = bus.publisher(cell.keys.estimator_event("cci"), drop=False)
+    events = bus.publisher(cell.keys.estimator_reflex("cci"), drop=False)
     for sp in set_points("contact", frame_of("P1"), params(), commander=COMMANDER, mp_id=5):
         cmd[sp.arm].put(sp)
     for sp in set_points("pause", frame_of("P1"), params(), commander=COMMANDER, mp_id=6):
@@ -197,7 +197,7 @@ def test_a_set_point_without_trigger_disarms_and_a_bad_armed_one_is_refused_at_o
     pub.put(armed(pause, "cci", 1, (0, 1)))
     pub.put(contact)  # no trigger: applied, and the MP the reflex guarded is over
     wait_for(lambda: (s := c.latest("left")) is not None and s.mp_id == 5, MESSAGE_TIMEOUT_S, "mp 5")
-    bus.publisher(cell.keys.estimator_event("cci"), drop=False).put(contact_event(1, [0, 1]))
+    bus.publisher(cell.keys.estimator_reflex("cci"), drop=False).put(contact_event(1, [0, 1]))
     seq_after = c.latest("left").seq  # type: ignore[union-attr]
     wait_for(lambda: c.latest("left").seq > seq_after + 100, MESSAGE_TIMEOUT_S, "more state")  # type: ignore[union-attr]
     assert c.latest("left").mp_id == 5  # type: ignore[union-attr]

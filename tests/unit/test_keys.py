@@ -22,6 +22,7 @@ def every_key(keys: Keys) -> list[str]:
         keys.sim_status(),
         keys.estimator_indicators(),
         keys.estimator_event("cci"),
+        keys.estimator_reflex("cci"),
         keys.estimator_events(),
         keys.estimator_status(),
         keys.supervisor_context(),
@@ -88,6 +89,9 @@ def test_the_wildcards_cover_exactly_what_they_are_for() -> None:
     assert all_events.includes(f"{keys.prefix}/estimator/events")  # recorded before the split
     assert not all_events.intersects(keys.estimator_status())
     assert not zenoh.KeyExpr(keys.estimator_event("cci")).intersects(keys.estimator_event("fc"))
+    # The reflexes' copy of an event is not an event a reader of all events takes twice.
+    assert not all_events.intersects(keys.estimator_reflex("cci"))
+    assert not zenoh.KeyExpr(keys.estimator_reflex("cci")).intersects(keys.estimator_reflex("fc"))
     for key in every_key(keys):
         assert zenoh.KeyExpr(keys.everything()).includes(key)
 
@@ -123,6 +127,7 @@ def test_a_cell_that_is_not_one_plain_segment_is_rejected(bad: str) -> None:
         (lambda k, s: k.gripper_command(s), "arm"),
         (lambda k, s: k.supervisor_query(s), "query name"),
         (lambda k, s: k.estimator_event(s), "detector"),
+        (lambda k, s: k.estimator_reflex(s), "detector"),
         (lambda k, s: k.alive(s, "x"), "role"),
         (lambda k, s: k.alive("x", s), "name"),
         (lambda k, s: k.alive_role(s), "role"),

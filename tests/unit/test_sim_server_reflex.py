@@ -61,7 +61,7 @@ def mp_ids(server: SimServer) -> list[int]:
 def test_an_event_alone_fires_the_armed_reflex_of_both_arms(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, _, _, _, _ = cell
     assert mp_ids(server) == [5, 5]
-    bus.publisher(KEYS.estimator_event("cci"), drop=False).put(contact_event(2, [0, 1]))
+    bus.publisher(KEYS.estimator_reflex("cci"), drop=False).put(contact_event(2, [0, 1]))
 
     fired, _ = server._take_commands()
 
@@ -71,7 +71,7 @@ def test_an_event_alone_fires_the_armed_reflex_of_both_arms(cell) -> None:  # ty
 
 def test_a_commanders_switch_in_the_same_tick_as_the_event_wins(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, cmd, frame, params, _ = cell
-    bus.publisher(KEYS.estimator_event("cci"), drop=False).put(contact_event(2, [0, 1]))
+    bus.publisher(KEYS.estimator_reflex("cci"), drop=False).put(contact_event(2, [0, 1]))
     for sp in set_points("stretch", frame, params, commander=COMMANDER, mp_id=7):
         if sp.arm == "left":
             cmd["left"].put(sp)  # the left arm's MP ends on its own as the event comes
@@ -85,7 +85,7 @@ def test_a_commanders_switch_in_the_same_tick_as_the_event_wins(cell) -> None:  
 
 def test_an_event_taken_between_ticks_switches_then_and_the_next_tick_reports_it_once(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, _, _, _, _ = cell
-    bus.publisher(KEYS.estimator_event("cci"), drop=False).put(contact_event(2, [0, 1]))
+    bus.publisher(KEYS.estimator_reflex("cci"), drop=False).put(contact_event(2, [0, 1]))
     ticks_before = server.runner.tick_count
 
     server._fire_events()  # what a spinning loop does while it waits for the tick
@@ -101,7 +101,7 @@ def test_an_event_taken_between_ticks_switches_then_and_the_next_tick_reports_it
 
 def test_a_commanders_switch_at_the_tick_still_wins_over_a_reflex_fired_in_the_wait(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, cmd, frame, params, _ = cell
-    bus.publisher(KEYS.estimator_event("cci"), drop=False).put(contact_event(2, [0, 1]))
+    bus.publisher(KEYS.estimator_reflex("cci"), drop=False).put(contact_event(2, [0, 1]))
     server._fire_events()
     for sp in set_points("stretch", frame, params, commander=COMMANDER, mp_id=7):
         if sp.arm == "left":
@@ -114,7 +114,7 @@ def test_a_commanders_switch_at_the_tick_still_wins_over_a_reflex_fired_in_the_w
 
 def test_an_event_taken_early_is_not_lost_to_those_in_the_inbox_at_the_tick(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, cmd, frame, params, _ = cell
-    events = bus.publisher(KEYS.estimator_event("cci"), drop=False)
+    events = bus.publisher(KEYS.estimator_reflex("cci"), drop=False)
     events.put(contact_event(2, [0, 1]))  # the one the reflex waits for, taken early
     server._fire_events()
     events.put(contact_event(3, [0, 1]))  # another attempt's, in the inbox at the tick
@@ -126,7 +126,7 @@ def test_an_event_taken_early_is_not_lost_to_those_in_the_inbox_at_the_tick(cell
 
 def test_another_detectors_event_is_not_even_taken(cell) -> None:  # type: ignore[no-untyped-def]
     server, bus, _, _, _, _ = cell
-    bus.publisher(KEYS.estimator_event("fc"), drop=False).put(contact_event(2, [0, 1], detector="fc"))
+    bus.publisher(KEYS.estimator_reflex("fc"), drop=False).put(contact_event(2, [0, 1], detector="fc"))
 
     server._fire_events()
     fired, _ = server._take_commands()
@@ -140,10 +140,10 @@ def test_a_reflex_armed_on_another_detector_is_fired_by_that_ones_event(cell) ->
     for sp in set_points("pause", frame, params, commander=COMMANDER, mp_id=8):
         cmd[sp.arm].put(armed(sp, "cusum", 2, (0, 1)))  # replaces the cci reflex
     server._take_commands()
-    bus.publisher(KEYS.estimator_event("cci"), drop=False).put(contact_event(2, [0, 1]))
+    bus.publisher(KEYS.estimator_reflex("cci"), drop=False).put(contact_event(2, [0, 1]))
     assert server._take_commands()[0] == []  # cci no longer fires anything
 
-    bus.publisher(KEYS.estimator_event("cusum"), drop=False).put(contact_event(2, [0, 1], "cusum"))
+    bus.publisher(KEYS.estimator_reflex("cusum"), drop=False).put(contact_event(2, [0, 1], "cusum"))
     fired, _ = server._take_commands()
 
     assert {c.mp_id for c in fired} == {8} and mp_ids(server) == [8, 8]
