@@ -265,7 +265,7 @@ class CpuLatencyRequest:
     on a virtual machine a halted virtual CPU wakes through the host, tens to
     hundreds of microseconds. With 0, idle CPUs poll instead. Measured on the
     2-CPU VM (``clipfix-bench system``, 63 reactions each): the estimator's
-    detection p50 0.48 -> 0.38 ms, switches in the very next tick 16 -> 32.
+    detection p50 0.48 -> 0.33 ms, switches in the very next tick 16 -> 46.
     The cost: an idle CPU keeps spinning (on a VM, its host core stays busy).
     The kernel drops the request when the file closes, also when the process
     dies. Refused (not root, no such file, another OS): logged, and the
