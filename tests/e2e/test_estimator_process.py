@@ -45,6 +45,7 @@ class Supervisor:
     status: list[EstimatorStatus] = field(default_factory=list)
     mp_id: int = 0
     insertion_start_s: float = 0.0
+    estimator_ns: int = 0  # sim time of the newest tick the estimator has processed
 
     def __post_init__(self) -> None:
         pos, quat = SCENE.design_frame(self.fixture)
@@ -73,7 +74,9 @@ class Supervisor:
             self.events.append(m)
 
     def _indicator(self, m: Indicators) -> None:
-        self.indicators += 1
+        with self.lock:
+            self.indicators += 1
+            self.estimator_ns = max(self.estimator_ns, m.stamp_ns)
 
     def _status(self, m: EstimatorStatus) -> None:
         with self.lock:
@@ -108,10 +111,16 @@ class Supervisor:
         for c in set_points(mp, self.frame, p, commander=COMMANDER, mp_id=self.mp_id, **kw):  # type: ignore[arg-type]
             self.cmd[c.arm].put(c)
 
-    def until(self, predicate, sim_s: float) -> bool:  # type: ignore[no-untyped-def]
-        end = self.sim_time_s() + sim_s
+    def estimator_time_s(self) -> float:
+        with self.lock:
+            return self.estimator_ns * 1e-9
+
+    def until(self, predicate, sim_s: float, clock=None) -> bool:  # type: ignore[no-untyped-def]
+        """Poll ``predicate`` for ``sim_s`` of sim time on ``clock`` (default: the sim's)."""
+        clock = clock or self.sim_time_s
+        end = clock() + sim_s
         deadline = time.monotonic() + MESSAGE_TIMEOUT_S
-        while self.sim_time_s() < end and time.monotonic() < deadline:
+        while clock() < end and time.monotonic() < deadline:
             if predicate():
                 return True
             time.sleep(SIM_POLL_S)
@@ -128,7 +137,8 @@ class Supervisor:
         self.until(lambda: False, PAUSE_S)
         self.run("insertion", p)
         self.insertion_start_s = self.sim_time_s()
-        self.until(lambda: len(self.zeta()) >= 3, INSERTION_TIMEOUT_S)
+        # On the estimator's clock: a free-running sim may be ahead of what it has read.
+        self.until(lambda: len(self.zeta()) >= 3, INSERTION_TIMEOUT_S, self.estimator_time_s)
         with self.lock:
             hold = {a: float(object_coords(self.frame, s.O_T_EE[12:15])[1]) for a, s in self.states.items()}
         self.run("fixed", p, hold_y_m=hold)
@@ -166,7 +176,8 @@ def test_a_scripted_insertion_gives_zeta_0_1_0_with_the_detachment_right_after_t
         assert est.stop() == 0, "\n".join(est.lines[-20:])
     with sup.lock:
         timeline = [(e.detector, e.state, round(e.stamp_ns * 1e-9, 3), e.mp_id) for e in sup.events]
-    print(clock, "events", timeline, "snap", sup.snap_ns, "ins", sup.insertion_start_s)
+    last = sup.status[-1].message if sup.status else "-"
+    print(clock, "events", timeline, "snap", sup.snap_ns, "ins", sup.insertion_start_s, "estimator:", last)
     # [0, 1, 0]; on a loaded machine this test process may remove the forces so
     # late that the estimator rightly sees the rear wall next: [0, 1, 0, 1].
     assert zeta[:3] == (0, 1, 0) and len(zeta) <= 4
