@@ -20,8 +20,11 @@ NULLSPACE_DAMPING = 2.0 * NULLSPACE_STIFFNESS**0.5
 # end-effector apparent mass in the workspace is of this order.
 REFERENCE_MASS_KG = 2.0
 # Damping along force-controlled axes (zero stiffness) [Ns/m]: sets the free
-# approach speed under a push, v = f / D.
-FORCE_AXIS_DAMPING_NS_M = 50.0
+# approach speed under a push, v = f / D: 30 mm/s for the contact MP's 3 N a
+# hand. At 60 mm/s (50 Ns/m) the hands' momentum overshot the taut cable's
+# clip force to 8 N under the 6 N push and snapped the S cable into the C
+# clips, against the protocol's f_push < max f_c for a quasi-static contact.
+FORCE_AXIS_DAMPING_NS_M = 100.0
 ROT_DAMPING_NMS_RAD = 3.0
 # Rotational counterpart of REFERENCE_MASS_KG [kg m^2].
 REFERENCE_INERTIA_KGM2 = 0.05

@@ -248,6 +248,10 @@ class Cell:
         bx, by = b.center_xy_m
         hx, hy = b.half_size_xy_m
         # EI = E pi r^4 / 4 comes from young; damping keeps the discrete rod quiet.
+        # The edges are near-hard equality constraints (solimp 0.999): MuJoCo's
+        # default impedance scales a constraint's stiffness with the light
+        # vertices' mass, and the cable stretched by 20-60 % under the 20 N
+        # push; with these it stretches ~1.7 % (a jacketed cable, < 1 %).
         return f"""<mujoco model="clipfix_cell">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{sc.timestep_s}" integrator="discrete" gravity="0 0 -9.81"/>
@@ -266,7 +270,7 @@ class Cell:
               radius="{cab.radius_m}" mass="{cab.mass_per_m_kg * sc.cable.length_m:.6g}" rgba="0.9 0.3 0.1 1">
       <contact condim="3" contype="{CABLE_CONTYPE}" conaffinity="{CABLE_CONAFFINITY}" selfcollide="none"
                friction="0.3" solref="0.004 1"/>
-      <edge equality="true" solref="0.002 1"/>
+      <edge equality="true" solref="0.002 1" solimp="0.999 0.9999 0.001"/>
       <elasticity young="{cab.young_pa}" poisson="0.3" damping="0.002"/>
     </flexcomp>
   </worldbody>
