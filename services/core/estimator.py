@@ -46,7 +46,10 @@ How the indicators are taken from sampled, noisy data
   ``rearm_s`` = a window plus a stride, as long as the change stays in the
   quotient (it neither tests nor learns), so the transient of the change
   itself neither fires again nor inflates sigma: a detachment followed by the
-  cable hitting the rear wall later shows as [.., 1, 0, 1].
+  cable hitting the rear wall later shows as [.., 1, 0, 1]. A detachment is
+  found at the start of the drop, and a snap's force may take 20-40 ms to
+  fall: after a detachment the freeze lasts on while the samples stay below
+  the band, until the drop has left the quotient.
 - Changes are tested only after the CEI established contact in this attempt,
   and, in the insertion MP, once the clip is loaded by the rising push: a
   valid ``rho_c >= loading_min_rho`` (0) with ``f_push >= min_push_n``, held
@@ -321,7 +324,7 @@ class _Sequence:
 class _ZTest:
     """Z-score change test of one signal with restarts, warm-up and a sigma floor."""
 
-    __slots__ = ("stats", "floor", "_need", "seen", "frozen")
+    __slots__ = ("stats", "floor", "_need", "seen", "frozen", "_change")
 
     def __init__(self, floor: float) -> None:
         self.stats = Welford()
@@ -329,28 +332,51 @@ class _ZTest:
         self._need = 0
         self.seen = 0
         self.frozen = 0
+        self._change = 0  # the side of the band the last transition left by: -1 below, +1 above
 
     def restart(self, need: int) -> None:
         self.stats.reset()
         self._need = need
         self.seen = 0
         self.frozen = 0
+        self._change = 0
 
-    def freeze(self, n: int) -> None:
-        """Neither test nor learn from the next ``n`` samples (the transient of a transition)."""
+    def freeze(self, n: int, change: int) -> None:
+        """Neither test nor learn from the next ``n`` samples, nor after them while
+        the samples stay beyond the band on the side of ``change`` (-1 a drop, +1 a rise).
+
+        The detection comes at the start of a change, and a change that takes
+        a while (a snap's force falls over 20-40 ms) stays in the quotient for
+        longer than ``n``: learnt, its extreme samples widened sigma several
+        times over and hid the re-establishment that followed.
+        """
         self.frozen = n
+        self._change = change
+
+    def sigma(self) -> float:
+        sigma = self.stats.std
+        return sigma if sigma >= self.floor else self.floor
+
+    def skip(self, x: float, z: float) -> bool:
+        """Whether ``x`` falls in a freeze (and is neither tested nor learnt)."""
+        if not self.frozen:
+            return False
+        self.frozen -= 1
+        if not self.frozen and self.stats.n > 1:
+            band = z * self.sigma()
+            mean = self.stats.mean
+            if self._change < 0 and x < mean - band:
+                self.frozen = 1  # the drop is still in the quotient
+        return True
 
     def step(self, x: float, state: int, z: float) -> int:
         """Test x against the samples before it, then add it; -1 detach, +1 re-establish."""
-        if self.frozen:
-            self.frozen -= 1
+        if self.skip(x, z):
             return 0
         st = self.stats
         verdict = 0
         if self.seen >= self._need and st.n > 1:
-            sigma = st.std
-            if sigma < self.floor:
-                sigma = self.floor
+            sigma = self.sigma()
             if state == 1 and x < st.mean - z * sigma:
                 verdict = -1
             elif state == 0 and x > st.mean + z * sigma:
@@ -526,7 +552,7 @@ class ContactEstimator:
             self.seqs[d].append(new, t_ns)
             self._state[d] = new
             events.append((d, new))
-            test.freeze(self._rearm)
+            test.freeze(self._rearm, verdict)
 
     def _step_cusum(self, x: float, t_ns: int, events: list[tuple[int, int]]) -> None:
         test = self._cusum
@@ -534,12 +560,10 @@ class ContactEstimator:
         state = self._state[CUSUM]
         c = self.config
         fired = 0
-        if test.frozen:
-            test.frozen -= 1
+        if test.skip(x, c.Z):
             return
         if test.seen >= test._need and st.n > 1:
-            sigma = max(st.std, test.floor)
-            z = (x - st.mean) / sigma
+            z = (x - st.mean) / test.sigma()
             self._gp = max(0.0, self._gp + z - c.cusum_k)
             self._gm = max(0.0, self._gm - z - c.cusum_k)
             if state == 1 and self._gm > c.cusum_h:
@@ -553,7 +577,7 @@ class ContactEstimator:
             self.seqs[CUSUM].append(new, t_ns)
             self._state[CUSUM] = new
             events.append((CUSUM, new))
-            test.freeze(self._rearm)
+            test.freeze(self._rearm, fired)
             self._gp = 0.0
             self._gm = 0.0
 

@@ -120,6 +120,7 @@ def make_trace(
     rear_wall_after_s: float | None = None,
     contact_force: bool = True,
     insertion_force: bool = True,
+    snap_s: float = SNAP_S,
 ) -> Trace:
     """Contact MP then insertion MP of one attempt.
 
@@ -132,6 +133,7 @@ def make_trace(
         snap_at_push_n: or: snap when the push first reaches this [N].
         rear_wall_after_s: the force rises again this long after the drop ended [s].
         contact_force, insertion_force: False leaves only noise in that MP.
+        snap_s: how long the snap's drop takes [s].
     """
     rng = np.random.default_rng(seed)
     n_c = round(CONTACT_S / DT_S)
@@ -147,10 +149,10 @@ def make_trace(
         snap_t_s = float(t_i[np.argmax(fp_i >= snap_at_push_n)])
     if snap_t_s is not None:
         marks["snap"] = snap_t_s
-        remaining = np.clip(1.0 - (t_i - snap_t_s) / SNAP_S, 0.0, 1.0)
+        remaining = np.clip(1.0 - (t_i - snap_t_s) / snap_s, 0.0, 1.0)
         fc_i = np.where(t_i >= snap_t_s, fc_i * remaining, fc_i)
         if rear_wall_after_s is not None:
-            t_rise = snap_t_s + SNAP_S + rear_wall_after_s
+            t_rise = snap_t_s + snap_s + rear_wall_after_s
             marks["rise"] = t_rise
             rising = np.minimum(REGAIN_RATE_N_S * (t_i - t_rise), gain * fp_i)
             fc_i = np.where(t_i >= t_rise, rising, fc_i)
@@ -512,6 +514,23 @@ def test_the_transient_of_a_detected_change_is_neither_tested_nor_learnt() -> No
     # Cumulative statistics, as the paper's: frozen through the transient ...
     assert all((o.mu, o.sigma) == (outs[detect].mu, outs[detect].sigma) for o in frozen)
     assert not any(e for o in frozen[1:] for e in o.events if e[0] == 0)
+
+
+def test_a_slow_drop_keeps_the_test_frozen_until_it_has_left_the_quotient() -> None:
+    # A drop over 60 ms is detected at its start and stays in the stride quotient
+    # for 60 ms + window + stride: past the fixed freeze, its extreme samples would
+    # be learnt and widen sigma so much that the rise back on the rear wall hid.
+    cfg = EstimatorConfig()
+    trace = make_trace("linear", snap_t_s=SNAP_T_S, snap_s=0.060, rear_wall_after_s=REAR_WALL_AFTER_S)
+    est, outs = run(trace)
+    detect = next(i for i, o in enumerate(outs) if (0, 0) in o.events)
+    held = next(i for i in range(detect, len(outs)) if outs[i].sigma != outs[detect].sigma) - detect
+    assert held > cfg.samples(cfg.rearm_s)
+    assert outs[detect + held].sigma < 2 * outs[detect].sigma  # what it learns next is no transient
+    pairs = transitions(est, trace)
+    assert est.zeta("cci") == (0, 1, 0, 1), pairs
+    delay = first_after(pairs, 1, trace.marks_s["rise"])
+    assert delay is not None and delay <= REESTABLISH_WITHIN_S
 
 
 def test_with_a_rearm_covering_the_transient_the_rise_is_found_within_100_ms() -> None:
