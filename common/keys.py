@@ -13,6 +13,7 @@ Layout (``<cell>`` isolates one robot cell, so two cells can share a network)::
     clipfix/<cell>/supervisor/{context,status}
     clipfix/<cell>/supervisor/query/<name>  queryables, e.g. "status", "abort"
     clipfix/<cell>/vision/shape             CableShape, noisy and late (30 Hz)
+    clipfix/<cell>/clock/<role>             ClockAck, a lock-step follower -> sim
     clipfix/<cell>/alive/<role>/<name>      liveliness tokens only
 
 No other module spells a key; build a :class:`Keys` and ask it.
@@ -143,6 +144,11 @@ class Keys:
     def vision_shape(self) -> str:
         """Cable shape estimates from the vision stub."""
         return self._key("vision", "shape")
+
+    # -- lock-step clock
+    def clock_ack(self, role: str) -> str:
+        """ClockAck of one follower of the sim's lock-step clock, e.g. ``clock_ack("supervisor")``."""
+        return self._key("clock", _segment("role", role))
 
     # -- liveliness
     def alive(self, role: str, name: str) -> str:

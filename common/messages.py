@@ -736,6 +736,37 @@ class EstimatorStatus(Message):
     message: str  # human-readable summary
 
 
+# --------------------------------------------------------------------------- lock-step clock
+
+# ClockAck.role: who follows the sim's lock-step clock (``clipfix-sim --follow``). A
+# commander's role is also the ``commander`` field of its commands, which the sim
+# counts against the ack's ``sent``. The vision stub is waited for only at the
+# ticks the sim publishes a true shape at; the others at every tick.
+CLOCK_ROLES = ("supervisor", "commander", "vision")
+VISION_CLOCK_ROLE = "vision"
+
+
+@message("clock_ack")
+class ClockAck(Message):
+    """A follower of the sim's lock-step clock is done with a tick: the sim may go on past it.
+
+    The sim, after publishing a tick, waits until every follower's ack covers
+    it and it has received the ``sent`` messages the ack counts, so whatever a
+    follower sent while it held the tick takes effect at the next tick, on any
+    machine (``common.clock``).
+    """
+
+    stamp_ns: int  # sim time of tick ``seq`` (vision: of the true shape ``seq``) [ns]
+    # The newest tick the follower is done with: the one it took and acted on, or a later
+    # one it has no use for (the sim need not wait for it there). Vision: a sim shape's seq.
+    seq: int
+    role: str = scalar(choices=CLOCK_ROLES)  # the follower
+    # Messages this follower published so far that their reader must have before the next
+    # tick: a commander's MPCommand and GripperCommand to the sim, the vision's frames.
+    sent: int = scalar(bounds=(0, 2**63 - 1))
+    wall_ns: int  # time.monotonic_ns() at publish [ns]
+
+
 # --------------------------------------------------------------------------- shape and supervision
 
 SHAPE_SOURCES = ("sim", "vision")  # CableShape.source: ground truth, or the vision stub's estimate

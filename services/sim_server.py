@@ -8,7 +8,9 @@ truth at ``truth_hz`` and the cable's true shape at ``shape_hz`` of sim time
 (the vision stub's input), and enforces the cell's safety rules:
 refused commands are reported on the status key and leave the last valid
 set-point in force; an arm whose commander's liveliness token disappears stops
-pushing and holds.
+pushing and holds. On the lock-step clock (``--clock lockstep``) a tick waits
+for the estimator and the followers (``--follow``) to take the one before
+(``services.sim_clock``), so a run is the same on any machine.
 
     clipfix-sim --scene sim/assets/table3.toml --listen tcp/127.0.0.1:7447
 """
@@ -41,16 +43,17 @@ from common.cli import CpuLatencyRequest, add_cpu_latency, add_log_level, freeze
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import (
+    CLOCK_ROLES,
     SKILL_DETECTOR,
     ArmState,
     CableShape,
     ClipTruth,
     ContactEvent,
     GripperCommand,
-    Indicators,
     MPCommand,
     SimStatus,
 )
+from services.sim_clock import LockstepBarrier, check_parties
 from sim.physics import Cell, ClipContacts
 from sim.reflex import Reflexes
 from sim.robot import Prepared, Rejection
@@ -75,7 +78,9 @@ INBOX_DEPTH = 256
 # Lock-step clock: how long a tick waits for the estimator to take the one
 # before, in wall time, before it goes on without it (and counts a stall) [s].
 LOCKSTEP_PATIENCE_S = 1.0
-LOCKSTEP_START_LOG_S = 5.0  # while it waits for an estimator to start, it says so this often [s]
+# The same for a follower: longer, as a supervisor may think a while between two ticks [s].
+LOCKSTEP_FOLLOWER_PATIENCE_S = 10.0
+CLOCKS = ("realtime", "free", "lockstep")
 # The detectors whose events the sim takes from the start: the skill's, so that
 # no subscription is still on its way when its first event comes. A reflex
 # armed on another adds that one then.
@@ -179,15 +184,20 @@ class SimServer:
         rt_priority: SCHED_FIFO priority of the loop, 0 for none.
         shape_hz: rate of the true cable shape in sim time [Hz]; 0: not published.
         pacing: how the real-time loop waits between ticks, one of ``PACINGS``.
-        lockstep: the lock-step clock: a tick starts only once the estimator has
-            published its indicators of the tick before (or after
-            ``LOCKSTEP_PATIENCE_S`` without them: a stall, counted), so that
-            the estimator takes every tick whatever the machine's speed.
-            ``realtime`` must then be False.
+        lockstep: the lock-step clock (``services.sim_clock``): a tick starts
+            only once the estimator has published its indicators of the tick
+            before and every follower has acked it (or after
+            ``LOCKSTEP_PATIENCE_S``, ``LOCKSTEP_FOLLOWER_PATIENCE_S`` without:
+            a stall, counted), so that they take every tick whatever the
+            machine's speed. ``realtime`` must then be False. Every publisher
+            then blocks rather than drops: a lost sample would change the run.
+        followers: lock-step followers' roles (``CLOCK_ROLES``).
+        estimator: lock-step waits for the estimator (False: a cell without one).
 
     Raises:
         ConfigError: ``truth_hz`` or ``shape_hz`` is out of range (see :func:`every_ticks`),
-            or ``pacing`` is not one of ``PACINGS``.
+            ``pacing`` is not one of ``PACINGS``, or the clock's options do not fit
+            (see :func:`check_clock`).
     """
 
     def __init__(
@@ -202,11 +212,14 @@ class SimServer:
         shape_hz: float = SHAPE_HZ,
         pacing: str = "sleep",
         lockstep: bool = False,
+        followers: tuple[str, ...] = (),
+        estimator: bool = True,
     ) -> None:
         if pacing not in PACINGS:
             raise ConfigError("pacing", pacing, f"must be one of {', '.join(PACINGS)}")
         if lockstep and realtime:
             raise ConfigError("clock", "lockstep", "must not be paced in real time as well")
+        check_clock("lockstep" if lockstep else "realtime" if realtime else "free", followers, estimator)
         self.spin = pacing == "spin"
         period = runner.cell.scene.control_period_s
         self._truth_every = every_ticks("truth_hz", truth_hz, period)
@@ -220,11 +233,14 @@ class SimServer:
         # Batched, not express: the tick's messages leave in one write. Measured
         # with three subscriber processes, three express puts a tick cost the
         # loop 176 us of CPU and arrive p50 0.29 ms later; batched, 98 us and 0.18 ms.
-        self._pub_state = {a: bus.publisher(keys.arm_state(a)) for a in self.arms}
-        self._pub_truth = bus.publisher(keys.sim_truth()) if self._truth_every else None
+        # Droppable (latest-value topics) but in lock-step, where a lost sample
+        # would change the run and no sample is ever more than a tick late.
+        drop = not lockstep
+        self._pub_state = {a: bus.publisher(keys.arm_state(a), drop=drop) for a in self.arms}
+        self._pub_truth = bus.publisher(keys.sim_truth(), drop=drop) if self._truth_every else None
         self._contacts: ClipContacts | None = None  # the truth window's so far
-        # Latest-value topic: batched (not express) and droppable, as a camera frame is.
-        self._pub_shape = bus.publisher(keys.sim_shape()) if self._shape_every else None
+        # Latest-value topic: batched (not express), droppable as a camera frame is.
+        self._pub_shape = bus.publisher(keys.sim_shape(), drop=drop) if self._shape_every else None
         self._pub_status = bus.publisher(keys.sim_status(), drop=False)
         # Typed inboxes: a payload of another kind is counted as a bad sample
         # and skipped by the bus, like any payload that fails to decode.
@@ -241,6 +257,10 @@ class SimServer:
         # The estimator's events fire the armed set-points (reflexes): only those of
         # the detectors a reflex waits on, each detector's on its own key.
         self._events_in: dict[str, Inbox[ContactEvent]] = {}
+        # Commands taken off the inboxes (in lock-step also while a tick waits, to count
+        # them against the followers' acks), for the next tick to process, by arm.
+        self._cmd_buf: dict[str, list[MPCommand]] = {a: [] for a in self.arms}
+        self._grip_buf: dict[str, list[GripperCommand]] = {a: [] for a in self.arms}
         for detector in EVENTS_FROM_START:
             self._listen_for(detector)
         self.reflexes: Reflexes[Prepared] = Reflexes()
@@ -261,14 +281,23 @@ class SimServer:
         self._senders = SenderThreads()
         self._watch = bus.watch_alive(keys.alive_role(COMMANDER_ROLE), self._on_commander)
         self.lockstep = lockstep
-        self.lockstep_stalls = 0
-        self._taken = -1  # the newest tick the estimator has published indicators of
-        self._taken_cv = threading.Condition()
-        self._taken_sub = (
-            bus.subscribe(keys.estimator_indicators(), self._on_indicators, expect=Indicators, inline=True)
+        self._barrier = (
+            LockstepBarrier(
+                bus,
+                keys,
+                estimator=estimator,
+                followers=followers,
+                estimator_patience_s=LOCKSTEP_PATIENCE_S,
+                follower_patience_s=LOCKSTEP_FOLLOWER_PATIENCE_S,
+            )
             if lockstep
             else None
         )
+
+    @property
+    def lockstep_stalls(self) -> int:
+        """Lock-step ticks that went on without the estimator or a follower (0 off lock-step)."""
+        return 0 if self._barrier is None else self._barrier.stalls
 
     # ------------------------------------------------------------ liveliness
     def _on_commander(self, key: str, alive: bool) -> None:
@@ -338,13 +367,16 @@ class SimServer:
         applied_ns = time.monotonic_ns()
         fired, self._fired = self._fired, {}
         self._check_commanders()
+        self._drain_commands()
         for arm in self.arms:
-            for grip in self._grip_in[arm].drain():
+            grips, self._grip_buf[arm] = self._grip_buf[arm], []
+            cmds, self._cmd_buf[arm] = self._cmd_buf[arm], []
+            for grip in grips:
                 if self.runner.grasp(arm, grip.grasp):
                     self.status("info", "gripper", f"{'grasp' if grip.grasp else 'release'}", arm=arm)
                 else:
                     self.status("warn", "grasp_failed", "no cable within reach of the gripper", arm=arm)
-            for cmd in self._cmd_in[arm].drain():
+            for cmd in cmds:
                 if cmd.arm != arm:
                     self.status(
                         "error",
@@ -371,6 +403,17 @@ class SimServer:
         for arm in held:
             del fired[arm]
         return [reflex.cmd for reflex in fired.values()], applied_ns
+
+    def _drain_commands(self) -> None:
+        """Take the commands that came in off the inboxes; in lock-step, count them by commander."""
+        for arm in self.arms:
+            grips = self._grip_in[arm].drain()
+            cmds = self._cmd_in[arm].drain()
+            self._grip_buf[arm] += grips
+            self._cmd_buf[arm] += cmds
+            if self._barrier is not None:
+                for commander in [g.commander for g in grips] + [c.commander for c in cmds]:
+                    self._barrier.note_command(commander)
 
     def _reject(self, cmd: MPCommand, problems: list[Rejection]) -> None:
         """Report ``problems`` of ``cmd`` on the status key."""
@@ -420,9 +463,25 @@ class SimServer:
             )
         )
 
-    def _publish(self, snaps: dict[str, ArmSnapshot]) -> None:
+    def _publish(self, snaps: dict[str, ArmSnapshot]) -> int | None:
+        """Publish the tick: each arm's state, the truth and the true shape (when due).
+
+        In lock-step the truth and the shape go first: a reader that holds a
+        tick's states then holds every truth and shape up to it (one session,
+        one link, in order). Otherwise the states do: the estimator's
+        reaction waits on them. Returns the seq of the shape published, or None.
+        """
         stamp = int(round(self.runner.time_s * 1e9))
         seq = self.runner.tick_count
+        if self.lockstep:
+            shape_seq = self._publish_views(stamp, seq)
+            self._publish_states(snaps, stamp, seq)
+        else:
+            self._publish_states(snaps, stamp, seq)
+            shape_seq = self._publish_views(stamp, seq)
+        return shape_seq
+
+    def _publish_states(self, snaps: dict[str, ArmSnapshot], stamp: int, seq: int) -> None:
         for arm, s in snaps.items():
             self._pub_state[arm].put(
                 ArmState.from_arrays(
@@ -442,6 +501,9 @@ class SimServer:
                     wall_ns=time.monotonic_ns(),
                 )
             )
+
+    def _publish_views(self, stamp: int, seq: int) -> int | None:
+        """The truth window and the true shape of tick ``seq``, when due; the shape's seq or None."""
         if self._pub_truth is not None:
             cell = self.runner.cell
             now = cell.clip_contacts()
@@ -463,17 +525,20 @@ class SimServer:
                         force_n=t.force_n,
                     )
                 )
+        shape_seq = None
         if self._pub_shape is not None and seq % self._shape_every == 0:
+            shape_seq = seq // self._shape_every
             self._pub_shape.put(
                 CableShape.from_arrays(
                     stamp_ns=stamp,
-                    seq=seq // self._shape_every,
+                    seq=shape_seq,
                     source="sim",
                     points_m=self.runner.cell.cable_points().reshape(-1),
                     noise_m=0.0,
                     wall_ns=time.monotonic_ns(),
                 )
             )
+        return shape_seq
 
     # ------------------------------------------------------------------ loop
     def run(self, shutdown: Shutdown | None = None, duration_s: float | None = None) -> TickStats:
@@ -484,16 +549,17 @@ class SimServer:
             for what in make_realtime(self.rt_priority):
                 logger.warning("real-time setup: could not set %s; running without it", what)
         clock = (
-            "lock-step with the estimator"
-            if self.lockstep
+            f"lock-step with {self._barrier.describe()}"
+            if self._barrier is not None
             else "free-running"
             if not self.realtime
             else "real-time, spinning"
             if self.spin
             else "real-time"
         )
-        if self.lockstep:
-            self._wait_for_estimator(shutdown)
+        stop = (lambda: shutdown.requested) if shutdown is not None else (lambda: False)
+        if self._barrier is not None:
+            self._barrier.wait_start(stop)
         self.status("info", "started", f"{clock} clock")
         self._defer_senders()
         self._wall0 = time.perf_counter()
@@ -506,9 +572,9 @@ class SimServer:
             start = time.perf_counter()
             fired, applied_ns = self._take_commands()
             snaps = self.runner.tick()
-            self._publish(snaps)
-            if self.lockstep:
-                self._wait_taken(self.runner.tick_count, shutdown)
+            shape_seq = self._publish(snaps)
+            if self._barrier is not None:
+                self._barrier.wait(self.runner.tick_count, shape_seq, self._drain_commands, stop)
             done = time.perf_counter()
             for cmd in fired:  # after the tick's state is out: the report must not delay it
                 self.status(
@@ -529,7 +595,7 @@ class SimServer:
             if done - last_status > STATUS_PERIOD_S:
                 # Cheap on purpose: percentiles over the window would cost a tick.
                 rtf = self.runner.time_s / max(done - self._wall0, 1e-9)
-                stalls = f" lockstep_stalls={self.lockstep_stalls}" if self.lockstep else ""
+                stalls = f" lockstep_stalls={self.lockstep_stalls}" if self._barrier is not None else ""
                 self.status("info", "stats", f"ticks={self._n} rtf={rtf:.2f} late={self._late}{stalls}")
                 self._defer_senders()  # zenoh starts them with its first link
                 last_status = done
@@ -612,47 +678,27 @@ class SimServer:
 
     def close(self) -> None:
         self._watch.undeclare()
-        if self._taken_sub is not None:
-            self._taken_sub.undeclare()
+        if self._barrier is not None:
+            self._barrier.close()
 
-    # -------------------------------------------------------------- lock-step
-    def _on_indicators(self, msg: Indicators) -> None:
-        """Bus thread: the estimator has taken tick ``msg.seq``."""
-        with self._taken_cv:
-            if msg.seq > self._taken:
-                self._taken = msg.seq
-                self._taken_cv.notify()
 
-    def _wait_for_estimator(self, shutdown: Shutdown | None) -> None:
-        """Lock-step: hold the first tick until an estimator is up (its liveliness token)."""
-        key = self.keys.alive("estimator", "estimator")
-        while not (shutdown is not None and shutdown.requested):
-            if self.bus.wait_alive(
-                key, LOCKSTEP_START_LOG_S, until=lambda: shutdown is not None and shutdown.requested
-            ):
-                return
-            logger.info("lock-step: waiting for an estimator (%s) before the first tick", key)
+def check_clock(clock: str, followers: tuple[str, ...] = (), estimator: bool = True) -> None:
+    """Refuse clock options that do not fit together.
 
-    def _wait_taken(self, seq: int, shutdown: Shutdown | None) -> None:
-        """Block until the estimator has taken tick ``seq``, a shutdown, or the patience runs out."""
-        deadline = time.monotonic() + LOCKSTEP_PATIENCE_S
-        with self._taken_cv:
-            while self._taken < seq:
-                if shutdown is not None and shutdown.requested:
-                    return
-                left = deadline - time.monotonic()
-                if left <= 0.0:
-                    self.lockstep_stalls += 1
-                    if self.lockstep_stalls == 1 or self.lockstep_stalls % 100 == 0:
-                        logger.warning(
-                            "lock-step: no indicators of tick %d from the estimator after %g s; "
-                            "going on without them (%d stalls so far)",
-                            seq,
-                            LOCKSTEP_PATIENCE_S,
-                            self.lockstep_stalls,
-                        )
-                    return
-                self._taken_cv.wait(min(left, 0.05))
+    Raises:
+        ConfigError: ``clock`` is not one of ``CLOCKS``; followers, or a cell
+            without the estimator, off the lock-step clock; or a lock-step
+            clock with unknown or repeated followers, or no one to wait for.
+    """
+    if clock not in CLOCKS:
+        raise ConfigError("clock", clock, f"must be one of {', '.join(CLOCKS)}")
+    if clock != "lockstep":
+        if followers:
+            raise ConfigError("follow", followers[0], "needs --clock lockstep")
+        if not estimator:
+            raise ConfigError("no-estimator", True, "needs --clock lockstep")
+        return
+    check_parties(estimator, followers)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -668,10 +714,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--clock",
-        choices=("realtime", "free", "lockstep"),
+        choices=CLOCKS,
         default="realtime",
         help="pace at 1 kHz (default), run as fast as the CPU allows, or lock-step: a tick "
-        "only once the estimator has taken the one before",
+        "only once the estimator (and each --follow) has taken the one before",
+    )
+    p.add_argument(
+        "--follow",
+        action="append",
+        default=[],
+        choices=CLOCK_ROLES,
+        metavar="ROLE",
+        help="lock-step: also wait for this follower's ClockAck after each tick (vision: after "
+        f"each tick with a true shape), repeatable; one of {', '.join(CLOCK_ROLES)}",
+    )
+    p.add_argument(
+        "--no-estimator",
+        action="store_true",
+        help="lock-step without an estimator (a baseline cell): ticks wait for the followers alone",
     )
     p.add_argument("--duration-s", type=float, default=None, help="stop after this much simulated time")
     p.add_argument(
@@ -744,14 +804,17 @@ def main(argv: list[str] | None = None) -> int:
         if args.cpu is not None and not 0 <= args.cpu < cpus:
             raise ConfigError("cpu", args.cpu, f"must be a CPU of this machine, 0 to {cpus - 1}")
         cpu_latency = CpuLatencyRequest(args.cpu_latency_us)
+        followers = tuple(args.follow)
+        check_clock(args.clock, followers, not args.no_estimator)
     except ClipFixError as exc:
         return refuse("clipfix-sim", exc)
     logger.info("scene %s: %s", scene.name, scene)
     logger.info(
-        "bus %s, cell %s, clock %s, truth %g Hz, shape %g Hz",
+        "bus %s, cell %s, clock %s%s, truth %g Hz, shape %g Hz",
         config,
         args.cell,
         args.clock,
+        "".join(f" --follow {f}" for f in followers) + (" --no-estimator" if args.no_estimator else ""),
         truth_hz,
         args.shape_hz,
     )
@@ -766,6 +829,8 @@ def main(argv: list[str] | None = None) -> int:
             keys,
             realtime=args.clock == "realtime",
             lockstep=args.clock == "lockstep",
+            followers=followers,
+            estimator=not args.no_estimator,
             truth_hz=truth_hz,
             rt_priority=args.rt_priority,
             shape_hz=args.shape_hz,

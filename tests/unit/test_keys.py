@@ -29,6 +29,7 @@ def every_key(keys: Keys) -> list[str]:
         keys.supervisor_status(),
         keys.supervisor_query("status"),
         keys.vision_shape(),
+        keys.clock_ack("supervisor"),
         keys.alive("sim", "sim0"),
         keys.alive_role("estimator"),
         keys.alive_all(),
@@ -53,6 +54,7 @@ def test_keys_follow_the_documented_layout() -> None:
     assert keys.supervisor_status() == "clipfix/cell1/supervisor/status"
     assert keys.supervisor_query("abort") == "clipfix/cell1/supervisor/query/abort"
     assert keys.vision_shape() == "clipfix/cell1/vision/shape"
+    assert keys.clock_ack("vision") == "clipfix/cell1/clock/vision"
     assert keys.alive("estimator", "est-0") == "clipfix/cell1/alive/estimator/est-0"
     assert keys.alive_role("estimator") == "clipfix/cell1/alive/estimator/*"
     assert keys.alive_all() == "clipfix/cell1/alive/**"

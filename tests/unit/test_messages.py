@@ -15,6 +15,7 @@ from common.messages import (
     SCHEMA_VERSION,
     ArmState,
     ClipTruth,
+    ClockAck,
     FloatArray,
     GripperCommand,
     Message,
@@ -108,12 +109,17 @@ def make_sim_status(rng: np.random.Generator) -> SimStatus:
     )
 
 
+def make_clock_ack(rng: np.random.Generator) -> ClockAck:
+    return ClockAck(stamp_ns=12_000_000, seq=12, role="supervisor", sent=7, wall_ns=123_456)
+
+
 MAKERS: dict[str, Callable[[np.random.Generator], Message]] = {
     "arm_state": make_arm_state,
     "mp_command": make_mp_command,
     "gripper_command": make_gripper_command,
     "clip_truth": make_clip_truth,
     "sim_status": make_sim_status,
+    "clock_ack": make_clock_ack,
 }
 
 
