@@ -10,6 +10,11 @@ shape at or after its slot, up to one shape period later). Like the core, it see
 only: the fixtures' offsets δz stay invisible to it. Malformed or wrong-kind
 samples are counted and skipped; the loop never stops on them.
 
+With ``--lockstep`` it follows the sim's lock-step clock (``common.clock``,
+``clipfix-sim --follow vision``): after each true shape's frames are out it
+acks the shape, counting the frames, so the sim's next tick and a reader of
+the frames wait until they are there; and no frame is dropped.
+
     clipfix-vision --connect tcp/127.0.0.1:7447 --cell cell0
 """
 
@@ -25,9 +30,10 @@ import numpy as np
 
 from common.bus import Bus, BusConfig, Shutdown, ZenohBus, add_bus_arguments
 from common.cli import add_log_level, refuse, run_in_background, start_logging
+from common.clock import ClockFollower
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
-from common.messages import CableShape
+from common.messages import VISION_CLOCK_ROLE, CableShape
 from services.core.vision import VisionConfig, VisionFrame, VisionStub
 
 logger = logging.getLogger("clipfix.vision")
@@ -46,9 +52,11 @@ class VisionNode:
         bus: an open bus.
         keys: the cell's keys.
         stub: the core.
+        lockstep: follow the sim's lock-step clock: ack each true shape once its
+            frames are out, counting them, and never drop a frame.
     """
 
-    def __init__(self, bus: Bus, keys: Keys, stub: VisionStub) -> None:
+    def __init__(self, bus: Bus, keys: Keys, stub: VisionStub, *, lockstep: bool = False) -> None:
         self.bus = bus
         self.keys = keys
         self.stub = stub
@@ -57,8 +65,11 @@ class VisionNode:
         self.last_input_wall = time.monotonic()
         self._seq = 0
         self._closing = False
-        self._pub = bus.publisher(keys.vision_shape())  # latest-value topic: droppable
+        # A latest-value topic, droppable; in lock-step a reader counts every frame.
+        self._pub = bus.publisher(keys.vision_shape(), drop=not lockstep)
         self._sub = bus.subscribe(keys.sim_shape(), self._on_shape, expect=CableShape)
+        # Last: its token lets the sim's first tick start, and the subscription must be in place.
+        self.clock = ClockFollower(bus, keys, VISION_CLOCK_ROLE) if lockstep else None
 
     def _on_shape(self, msg: CableShape) -> None:
         with self.lock:
@@ -79,6 +90,10 @@ class VisionNode:
             self.stub.observe(now_s, msg.points)
             for frame in self.stub.due(now_s):
                 self._publish(frame)
+                if self.clock is not None:
+                    self.clock.count()
+            if self.clock is not None:
+                self.clock.ack(msg.seq, msg.stamp_ns)
 
     def _publish(self, frame: VisionFrame) -> None:
         self._seq += 1
@@ -117,6 +132,8 @@ class VisionNode:
         with self.lock:
             self._closing = True
         self._sub.undeclare()
+        if self.clock is not None:
+            self.clock.close()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -139,6 +156,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"least age of the shape shown [ms] (default {d.latency_s * 1e3:g})",
     )
     p.add_argument("--seed", type=int, default=0, help="noise seed (default: 0)")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="follow the sim's lock-step clock (clipfix-sim --clock lockstep --follow vision): "
+        "ack each true shape once its frames are out",
+    )
     add_log_level(p)
     add_bus_arguments(p)
     return p
@@ -157,11 +180,14 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError("seed", args.seed, "must be >= 0")
     except ClipFixError as exc:
         return refuse("clipfix-vision", exc)
-    run_in_background()  # 30 Hz: it yields to the 1 kHz loops
-    logger.info("config %s, seed %d", config, args.seed)
+    if not args.lockstep:  # in lock-step the sim's shape ticks wait for it
+        run_in_background()  # 30 Hz: it yields to the 1 kHz loops
+    logger.info("config %s, seed %d%s", config, args.seed, ", lock-step" if args.lockstep else "")
     logger.info("bus %s, cell %s", bus_config, args.cell)
     with Shutdown() as shutdown, ZenohBus(bus_config) as bus:
-        node = VisionNode(bus, keys, VisionStub(config, np.random.default_rng(args.seed)))
+        node = VisionNode(
+            bus, keys, VisionStub(config, np.random.default_rng(args.seed)), lockstep=args.lockstep
+        )
         bus.declare_alive(keys.alive(ROLE, ROLE))
         warned = False
         last_status = time.monotonic()

@@ -12,7 +12,7 @@ import pytest
 from common.bus import InMemoryBus
 from common.errors import ConfigError
 from common.keys import Keys
-from common.messages import CableShape, encode
+from common.messages import CableShape, ClockAck, encode
 from services.core.vision import VisionConfig, VisionFrame, VisionStub
 from services.vision import VisionNode
 
@@ -256,3 +256,32 @@ def test_the_node_turns_sim_shapes_into_vision_frames_and_skips_bad_samples() ->
         for m in out:
             assert m.source == "vision" and m.noise_m == 0.0
             assert np.array_equal(m.points_m, sent[m.stamp_ns].points_m)
+
+
+def test_in_lockstep_the_node_acks_each_sim_shape_after_its_frames_counting_them() -> None:
+    with InMemoryBus() as bus:
+        order: list[tuple[str, int, int]] = []  # ("frame", seq, 0) or ("ack", shape seq, frames counted)
+        bus.subscribe(KEYS.vision_shape(), lambda m: order.append(("frame", m.seq, 0)), expect=CableShape)
+        bus.subscribe(
+            KEYS.clock_ack("vision"), lambda m: order.append(("ack", m.seq, m.sent)), expect=ClockAck
+        )
+        token = KEYS.alive("clock", "vision")
+        node = VisionNode(
+            bus, KEYS, VisionStub(VisionConfig(noise_m=0.0), np.random.default_rng(0)), lockstep=True
+        )
+        assert bus.alive_now(token) == {token}
+        pub = bus.publisher(KEYS.sim_shape())
+        inputs = stamps(1.0)
+        for i, t in enumerate(inputs, start=1):
+            pub.put(sim_shape(t, i))
+        node.close()
+        assert bus.alive_now(token) == set()
+    acks = [(seq, sent) for kind, seq, sent in order if kind == "ack"]
+    assert [seq for seq, _ in acks] == list(range(1, len(inputs) + 1))  # every shape, once, in order
+    frames = 0
+    for kind, _, sent in order:  # each ack counts exactly the frames that went out before it
+        if kind == "frame":
+            frames += 1
+        else:
+            assert sent == frames
+    assert frames == len(reference(VisionConfig(), inputs)) > 20
