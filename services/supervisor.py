@@ -21,7 +21,13 @@ hands stop (velocity), the push rises on a fixed schedule, nominal parameters
 Both modes label each fixture's outcome from the sim's ground truth as well
 (``truth``): for evaluation only, never to steer.
 
+Every wait on the cell is one primitive (``Supervisor._until``), and world
+time passes only there (``Link.advance``): in real time it sleeps a poll;
+on the lock-step clock (``--lockstep``, ``services.supervisor_clock``) it
+acks the tick in hand and takes the next, so a run depends on its seed alone.
+
     clipfix-supervisor run --connect tcp/127.0.0.1:7447            # the scene's route
+    clipfix-supervisor run --lockstep --connect ...                 # on the sim's lock-step clock
     clipfix-supervisor run --fixture P2 --connect ...               # one fixture
     clipfix-supervisor status --connect ...                         # where it is
     clipfix-supervisor abort --connect ...                          # stop, forces off
@@ -42,13 +48,15 @@ from pathlib import Path
 
 import numpy as np
 
-from common.bus import BusConfig, Inbox, Shutdown, ZenohBus, add_bus_arguments
+from common.bus import Bus, BusConfig, Inbox, Shutdown, ZenohBus, add_bus_arguments
 from common.cli import add_log_level, refuse, run_in_background, start_logging
+from common.clock import CLOCK_TOKEN_ROLE
 from common.errors import ClipFixError
 from common.frames import insertion_axis, quat_to_mat
 from common.keys import Keys
 from common.messages import (
     SKILL_DETECTOR,
+    VISION_CLOCK_ROLE,
     ArmState,
     CableShape,
     ClipTruth,
@@ -89,6 +97,7 @@ from services.core.tracking import (
     master_path,
     point_along,
 )
+from services.supervisor_clock import LockstepIntake
 from sim.scene import Scene, load_scene
 
 logger = logging.getLogger("clipfix.supervisor")
@@ -115,7 +124,8 @@ LIFT_M = 0.025
 LIFT_TIMEOUT_S = 3.0  # 25 mm at the retreat's 50 mm/s takes 0.5 s
 ARRIVED_M = 0.004
 HALF_SPAN_MIN_M, HALF_SPAN_MAX_M = 0.04, 0.09  # what the stretched segment may measure
-POLL_S = 0.002  # the loop's wait between checks of its conditions [s of wall time]
+# The loop's wait between checks of its conditions [s of wall time; in lock-step, of sim time].
+POLL_S = 0.002
 FORCE_RECORD_SAMPLES = 100  # polls (POLL_S each) at the end of the insertion: its last ~0.2 s
 TRUTH_INBOX_DEPTH = 1000  # truth windows held between the loop's reads (10 s at the sim's 100 Hz)
 TRACK_SPEED_M_S = 0.05  # shape tracking: hand speed along its path
@@ -180,6 +190,10 @@ class Link:
     in the bus's own buffers until an accessor reads them. A planner has no use
     for every tick, and decoding 3000 messages a second in Python callbacks
     cost this process 40 % of a core that the 1 kHz processes need.
+
+    On the lock-step clock (``clock``) nothing comes in but in :meth:`advance`,
+    which takes a whole step of the cell at once: between two steps the
+    accessors see a frozen world.
     """
 
     lock: threading.Lock = field(default_factory=threading.Lock)
@@ -196,9 +210,31 @@ class Link:
     peaks: dict[str, float] = field(default_factory=dict)  # truth: largest cable force per clip
     in_pocket_now: dict[str, bool] = field(default_factory=dict)  # truth: every clip, latest sample
     pocketed: bool = False  # truth: the watched clip held the cable at some sample since take_peaks
+    clock: LockstepIntake | None = None  # the lock-step clock's intake; None: real time
+
+    def advance(self, stop: Callable[[], bool], until_s: float | None = None) -> None:
+        """Let world time pass: a poll's sleep, or in lock-step the next step of the cell.
+
+        Lock-step: acks the tick in hand (with the commands counted) and takes
+        the next step's messages, a poll on or, given ``until_s``, at that sim
+        time [s] (the caller has nothing to look at before); back without them
+        after a while if the cell is silent or ``stop()``, for the caller to
+        look at its deadline.
+        """
+        if self.clock is None:
+            time.sleep(POLL_S)
+        else:
+            self.clock.advance(self, stop, until_s)
+
+    def count(self, n: int = 1) -> None:
+        """Lock-step: count ``n`` commands just sent that the sim must take before its next tick."""
+        if self.clock is not None:
+            self.clock.count(n)
 
     def pull(self) -> None:
-        """Take in the states and truth samples that arrived since the last call."""
+        """Take in the states and truth samples that arrived since the last call (not in lock-step)."""
+        if self.clock is not None:
+            return  # the world moves in advance() alone
         for inbox in self.state_inboxes.values():
             if (m := inbox.try_recv()) is not None:
                 self.on_state(m)
@@ -382,11 +418,12 @@ class Supervisor:
         max_iterations: iterations per fixture before it fails.
         ranges: the first iteration's sampling ranges.
         rule: how failures move the ranges.
+        lockstep: follow the sim's lock-step clock (``services.supervisor_clock``).
     """
 
     def __init__(
         self,
-        bus: ZenohBus,
+        bus: Bus,
         keys: Keys,
         scene: Scene,
         *,
@@ -395,6 +432,7 @@ class Supervisor:
         max_iterations: int = 8,
         ranges: Ranges = DEFAULT_RANGES,
         rule: ResampleRule | None = None,
+        lockstep: bool = False,
     ) -> None:
         self.bus = bus
         self.keys = keys
@@ -419,18 +457,19 @@ class Supervisor:
             state="starting", fixture="", fixture_index=0, fixtures_total=len(scene.fixtures),
             mp="", iteration=0, zeta=(0,), height_m=0.0, F_push_n=0.0, message="",
         )  # fmt: skip
-        self.link.state_inboxes = {
-            a: bus.queue(keys.arm_state(a), maxlen=1, keep_latest=True, expect=ArmState) for a in ARMS
-        }
-        # Never blocking: when the loop is busy planning, the oldest truth goes first.
-        self.link.truth_inbox = bus.queue(
-            keys.sim_truth(), maxlen=TRUTH_INBOX_DEPTH, keep_latest=True, expect=ClipTruth
-        )
-        # The skill's detector only: the baselines' events, which come in the same
-        # milliseconds, would be decoded here for nothing, on the estimator's CPU.
-        bus.subscribe(keys.estimator_event(DETECTOR), self.link.on_event, expect=ContactEvent)
-        bus.subscribe(keys.vision_shape(), self.link.on_shape, expect=CableShape)
-        bus.subscribe(keys.sim_status(), self.link.on_status, expect=SimStatus)
+        if not lockstep:  # in lock-step the clock's intake takes these (below)
+            self.link.state_inboxes = {
+                a: bus.queue(keys.arm_state(a), maxlen=1, keep_latest=True, expect=ArmState) for a in ARMS
+            }
+            # Never blocking: when the loop is busy planning, the oldest truth goes first.
+            self.link.truth_inbox = bus.queue(
+                keys.sim_truth(), maxlen=TRUTH_INBOX_DEPTH, keep_latest=True, expect=ClipTruth
+            )
+            # The skill's detector only: the baselines' events, which come in the same
+            # milliseconds, would be decoded here for nothing, on the estimator's CPU.
+            bus.subscribe(keys.estimator_event(DETECTOR), self.link.on_event, expect=ContactEvent)
+            bus.subscribe(keys.vision_shape(), self.link.on_shape, expect=CableShape)
+            bus.subscribe(keys.sim_status(), self.link.on_status, expect=SimStatus)
         self._ctx = bus.publisher(keys.supervisor_context(), express=True, drop=False)
         self._cmd = {a: bus.publisher(keys.arm_command(a), express=True, drop=False) for a in ARMS}
         self._grip = {a: bus.publisher(keys.gripper_command(a), express=True, drop=False) for a in ARMS}
@@ -438,6 +477,17 @@ class Supervisor:
         bus.serve(keys.supervisor_query("status"), lambda _: self.status_message())
         bus.serve(keys.supervisor_query("abort"), self._on_abort)
         bus.declare_alive(keys.alive("commander", COMMANDER))
+        if lockstep:
+            # Vision is waited for if it follows the clock now (its token is up before it
+            # declares itself alive); a stub started later is taken as it comes.
+            vision = bool(bus.alive_now(keys.alive(CLOCK_TOKEN_ROLE, VISION_CLOCK_ROLE)))
+            if not vision:
+                logger.info("lock-step: no vision stub on the clock; its frames are taken as they come")
+            # Last: its clock token lets the sim's first tick start.
+            self.link.clock = LockstepIntake(
+                bus, keys, ARMS, role=COMMANDER, detector=DETECTOR, estimation=estimation, vision=vision,
+                period_s=scene.control_period_s, step_ticks=max(1, round(POLL_S / scene.control_period_s)),
+            )  # fmt: skip
 
     # -------------------------------------------------------------- status
     def status_message(self) -> SupervisorStatus:
@@ -519,6 +569,7 @@ class Supervisor:
         mp_id = self._next_context(mp, attempt)
         for c in set_points(mp, self.frame, p, commander=COMMANDER, mp_id=mp_id, **kw):  # type: ignore[arg-type]
             self._cmd[c.arm].put(c if trigger is None else armed(c, DETECTOR, attempt, trigger))
+            self.link.count()
         return mp_id
 
     def _switched(self, mp: str, mp_id: int, attempt: int) -> bool:
@@ -529,7 +580,13 @@ class Supervisor:
         logger.info("attempt %d: %s (the sim's reflex)", attempt, mp)
         return True
 
-    def _until(self, done: Callable[[], bool], sim_s: float) -> bool:
+    def _until(self, done: Callable[[], bool], sim_s: float, *, look: bool = True) -> bool:
+        """Wait until ``done()`` or ``sim_s`` of sim time passed; whether ``done()``.
+
+        The one wait on the cell: world time passes only here (``Link.advance``).
+        ``look=False``: nothing to look at on the way (:meth:`_wait`), so in
+        lock-step the cell runs to the end in one step.
+        """
         end = self.link.sim_time() + sim_s
         deadline = time.monotonic() + sim_s * 20 + 30
         while self.link.sim_time() < end:
@@ -539,11 +596,11 @@ class Supervisor:
                 return True
             if time.monotonic() > deadline:
                 raise TimeoutError("the cell stopped publishing state")
-            time.sleep(POLL_S)
+            self.link.advance(self.abort_requested.is_set, None if look else end)
         return bool(done())
 
     def _wait(self, sim_s: float) -> None:
-        self._until(lambda: False, sim_s)
+        self._until(lambda: False, sim_s, look=False)
 
     def _mean_hands(self) -> np.ndarray:
         """The hands' mean position (3,) in the active fixture's object frame [m]."""
@@ -907,6 +964,7 @@ class Supervisor:
                     target_pos_m=tuple(object_coords(frame, target)),
                 )
             )  # fmt: skip
+            self.link.count()
             self._wait(TRACK_PERIOD_S)
         last = waypoints[-1]
         self._until(lambda: float(np.linalg.norm(self.link.hand(arm) - last)) < ARRIVED_M, TRACK_ARRIVE_S)
@@ -918,6 +976,7 @@ class Supervisor:
                 commander=COMMANDER, grasp=close,
             )
         )  # fmt: skip
+        self.link.count()
         self._wait(GRIP_S)
 
     def _recent_shape(self) -> CableShape | None:
@@ -969,6 +1028,12 @@ class Supervisor:
         """Algorithm 1 over ``route`` (starting where the cable starts)."""
         results: list[FixtureResult] = []
         attempt_id = 1
+        if self.link.clock is not None:  # lock-step: nothing goes out before the first tick is in
+            try:
+                self._until(lambda: len(self.link.states) == len(ARMS), START_TIMEOUT_S)
+            except Aborted:
+                self._set(state="aborted", message="aborted on request")
+                return results
         self._set(fixtures_total=len(route))
         prev: str | None = None
         for i, name in enumerate(route):
@@ -1069,6 +1134,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--max-iterations", type=int, default=8)
     r.add_argument("--json", action="store_true", help="print the result as JSON")
+    r.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="follow the sim's lock-step clock (clipfix-sim --clock lockstep --follow supervisor): "
+        "the cell moves only while this process waits, so a run depends on its seed alone",
+    )
     r.add_argument("--result-file", default=None, help="also write the result JSON here")
     for name, helptext in (
         ("status", "print the running supervisor's status"),
@@ -1126,7 +1197,8 @@ def main(argv: list[str] | None = None) -> int:
         config = BusConfig.from_args(args)
         if args.cmd != "run":
             return _query(args, keys, config)
-        run_in_background()  # off the 1 kHz path: the sim's reflexes react, not this loop
+        if not args.lockstep:  # in lock-step every step of the cell waits for this loop
+            run_in_background()  # off the 1 kHz path: the sim's reflexes react, not this loop
         scene = load_scene(args.scene)
         if args.fixture is not None:
             scene.fixture(args.fixture)
@@ -1146,7 +1218,13 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"clipfix-supervisor: not all of {needed} are alive on this cell", file=sys.stderr)
             return 1
         sup = Supervisor(
-            bus, keys, scene, estimation=estimation, seed=args.seed, max_iterations=args.max_iterations
+            bus,
+            keys,
+            scene,
+            estimation=estimation,
+            seed=args.seed,
+            max_iterations=args.max_iterations,
+            lockstep=args.lockstep,
         )
         if scene.cable.start_fixture != start:
             # One fixture of a cell started elsewhere: clip fixing only, where the sim put the cable.
