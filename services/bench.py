@@ -234,7 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--dz-mm", type=float, action="append", default=None, help="repeatable (default -10 -5 0 5 10)"
     )
     w.add_argument("--seed", type=int, default=0)
-    w.add_argument("--fast", action="store_true", help="free-running sim clock")
+    w.add_argument("--fast", action="store_true", help="the lock-step clock (clipfix-launch --fast)")
     w.add_argument("--logs", metavar="DIR", default=None, help="keep each run's log in DIR/dz<+N>mm.log")
     w.add_argument("--json", action="store_true", help="print one JSON document")
     k = sub.add_parser("_sink", help=argparse.SUPPRESS)

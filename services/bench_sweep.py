@@ -4,7 +4,7 @@ The requirement: success with estimation for any δz in [-10, +10] mm on any
 fixture, within 4 iterations per fixture on average. Each run writes a scene
 (the default Table III board with every fixture's ``dz_m`` set to one value),
 runs ``clipfix-launch --json --scene <it>`` as real processes (real-time sim
-clock unless ``--fast``: a free-running sim outpaces a loaded supervisor), and
+clock unless ``--fast``: the lock-step clock, the same result on any machine), and
 collects each fixture's outcome and iterations; ``--logs DIR`` keeps each run's
 log (every process's, as the launcher prints them) as ``DIR/dz<+N>mm.log``.
 """

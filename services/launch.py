@@ -10,7 +10,7 @@ works.
 
     clipfix-launch                          # the Table III board, with estimation
     clipfix-launch --no-estimation          # the paper's prior skill, no estimator
-    clipfix-launch --fast --json | jq .     # free-running sim clock, JSON result
+    clipfix-launch --fast --json | jq .     # lock-step clock (same seed, same result), JSON result
 
 Exit codes: 0 every fixture fixed; 1 a fixture failed; 2 bad arguments; 3 a
 process died before the route ended; 4 timed out (``--timeout-s``); 130
@@ -67,6 +67,9 @@ LAST_LINES = 20  # log lines of a dead child shown in the report
 # Processes that declare a liveliness token before the supervisor starts: (name, role).
 # Each declares keys.alive(role, role).
 BACKGROUND = (("sim", "sim"), ("estimator", "estimator"), ("vision", "vision"))
+# The sim's clocks: real time; lock-step with every process, so that a run depends on
+# its seed alone and not on the machine's speed (--fast); free-running (benchmarks).
+CLOCKS = ("realtime", "lockstep", "free")
 _CLEAR_LINE = "\r\x1b[K"
 
 
@@ -223,6 +226,7 @@ class Launcher:
         self._alive_lock = threading.Lock()
         self._last_status: tuple[str, int, str] | None = None
         self._deadline = time.monotonic() + args.timeout_s
+        self.clock = clock_of(args)
 
     # -- argv of each process
     def _common(self) -> list[str]:
@@ -234,18 +238,24 @@ class Launcher:
         sim = ["--listen", self.endpoint, *self._common(), "--seed", str(a.seed)]
         if a.scene:
             sim += ["--scene", a.scene]
-        if a.fast:
-            sim += ["--clock", "free"]
+        sim += ["--clock", self.clock]
+        if self.clock == "lockstep":
+            sim += ["--follow", "supervisor", "--follow", "vision"]
+            if a.no_estimation:
+                sim.append("--no-estimator")
         sim += sim_cpu_args(a.sim_cpu)
         argv = {"sim": python_module("services.sim_server", *sim)}
         if not a.no_estimation:
             argv["estimator"] = python_module(
                 "services.estimator", "--connect", self.endpoint, *self._common()
             )
-        argv["vision"] = python_module(
-            "services.vision", "--connect", self.endpoint, *self._common(), "--seed", str(a.seed)
-        )
+        vision = ["--connect", self.endpoint, *self._common(), "--seed", str(a.seed)]
+        argv["vision"] = python_module("services.vision", *vision, *self._lockstep())
         return argv
+
+    def _lockstep(self) -> list[str]:
+        """The followers' flag for the sim's lock-step clock, if it runs on it."""
+        return ["--lockstep"] if self.clock == "lockstep" else []
 
     def supervisor_argv(self) -> list[str]:
         a = self.args
@@ -254,6 +264,7 @@ class Launcher:
             sup += ["--scene", a.scene]
         if a.no_estimation:
             sup.append("--no-estimation")
+        sup += self._lockstep()
         sup += ["--result-file", str(self.result_path)]
         return python_module("services.supervisor", *sup)
 
@@ -428,12 +439,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--scene", help="scene TOML file (default: the built-in Table III board)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sim, vision and supervisor (default: 0)")
-    p.add_argument("--fast", action="store_true", help="free-running sim clock instead of real time")
+    p.add_argument(
+        "--fast",
+        action="store_true",
+        help="the lock-step clock (--clock lockstep): as fast as the processes take each tick, "
+        "and the same result for the same seed on any machine",
+    )
+    p.add_argument(
+        "--clock",
+        choices=CLOCKS,
+        default=None,
+        help="the sim's clock: realtime (default), lockstep (--fast: every process takes every "
+        "tick it needs before the next) or free (runs as fast as the CPU allows; the result "
+        "depends on the machine's speed: benchmarks only)",
+    )
     p.add_argument(
         "--share-cpus",
         action="store_true",
         help="do not keep a CPU for the sim alone (default: with two CPUs or more, the last one is "
-        "the sim's, its 1 kHz loop's and its bus threads', and every other process runs on the rest)",
+        "the sim's, its 1 kHz loop's and its bus threads', and every other process runs on the rest; "
+        "on the lock-step clock every process shares every CPU)",
     )
     p.add_argument(
         "--no-estimation",
@@ -457,6 +482,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def clock_of(args: argparse.Namespace) -> str:
+    """The sim's clock the command line asks for: ``--clock``, else lockstep with ``--fast``, else realtime.
+
+    Raises:
+        ConfigError: ``--fast`` with a ``--clock`` other than lockstep.
+    """
+    if args.fast and args.clock not in (None, "lockstep"):
+        raise ConfigError("clock", args.clock, "must be lockstep with --fast (its clock), or left out")
+    return str(args.clock or ("lockstep" if args.fast else "realtime"))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -466,12 +502,16 @@ def main(argv: list[str] | None = None) -> int:
         BusConfig(listen=(endpoint,))
         if not args.timeout_s > 0:
             raise ConfigError("timeout-s", args.timeout_s, "must be > 0")
+        clock = clock_of(args)
     except ClipFixError as exc:
         print(f"clipfix-launch: {exc}", file=sys.stderr)
         return EXIT_BAD_ARGS
     console = Console(sys.stderr)
     _configure_logging(args.log_level, console)
-    args.sim_cpu = None if args.share_cpus else keep_cpu_for_the_sim()
+    # Lock-step: the processes take each tick in turn, so a CPU kept for the sim would
+    # idle while the others queue on the rest (measured, one-fixture route, load ~5:
+    # rtf 0.30 and 0.33 with the CPU kept, 0.47 and 0.39 shared).
+    args.sim_cpu = None if args.share_cpus or clock == "lockstep" else keep_cpu_for_the_sim()
     if args.sim_cpu is not None:
         logger.info("CPU %d is the sim's alone; the other processes share the rest", args.sim_cpu)
     mode = "baseline (no estimation)" if args.no_estimation else "estimation"
@@ -480,7 +520,7 @@ def main(argv: list[str] | None = None) -> int:
         args.scene or "table3 (built in)",
         args.seed,
         mode,
-        "free" if args.fast else "realtime",
+        clock,
         args.cell,
         endpoint,
     )

@@ -1,4 +1,5 @@
-"""clipfix-launch as a user runs it: the whole cell, one route, and nothing left behind."""
+"""clipfix-launch as a user runs it: the whole cell, one route, and nothing left behind; on the
+lock-step clock (--fast) the same seed gives the same result."""
 
 from __future__ import annotations
 
@@ -6,11 +7,14 @@ import contextlib
 import functools
 import io
 import json
+import math
 import os
 import re
 import signal
 import subprocess
 from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -173,12 +177,13 @@ def test_a_run_past_its_time_limit_stops_everything_and_says_what_it_waited_for(
 
 
 def run_route(*args: str) -> tuple[int, dict, str]:
-    """Run a whole route with ``--json``; returns (exit code, the JSON on stdout, stderr).
+    """Run a whole route with ``--fast --json``; returns (exit code, the JSON on stdout, stderr).
 
-    On the real-time clock, as a user runs it: a free-running sim would outpace a
-    supervisor slowed by a loaded machine.
+    On the lock-step clock: every process takes every tick it needs, so the
+    outcome is the seed's, however loaded the machine (on the real-time clock
+    a slow machine runs late ticks back to back and changes the outcomes).
     """
-    argv = python_module("services.launch", "--json", "--listen", f"tcp/127.0.0.1:{free_port()}")
+    argv = python_module("services.launch", "--fast", "--json", "--listen", f"tcp/127.0.0.1:{free_port()}")
     proc = subprocess.Popen(
         [*argv, "--cell", CELL, *args],
         stdout=subprocess.PIPE,
@@ -225,6 +230,78 @@ def test_the_default_route_without_estimation_shows_the_prior_skills_failures() 
     assert result["success"] is False
     assert code == 1, err[-5000:]
     assert "estimator" not in result["processes"]
+
+
+# A short route, P3 then P4 (two iterations at P3, one at P4, the shape tracking between them):
+# vision decides the regrasp and checks each detachment, so every process takes part.
+SHORT_ROUTE_SCENE = """
+name = "p3-p4"
+[[fixtures]]
+name = "P3"
+clip = "C3"
+xy_m = [0.52, -0.055]
+yaw_deg = -80.0
+dz_m = 0.005
+
+[[fixtures]]
+name = "P4"
+clip = "C3"
+xy_m = [0.56, -0.165]
+yaw_deg = -90.0
+dz_m = 0.0
+
+[cable]
+start_fixture = "P3"
+"""
+# What may differ between two runs of one seed: wall-clock fields. The result has none today
+# (no duration, no time stamp: sim time alone); one added to it belongs here.
+WALL_CLOCK_FIELDS: frozenset[str] = frozenset()
+FLOAT_ABS_TOL = 1e-9  # the JSON's floats are rounded (to 0.01 mm, 0.01 N): equal runs print equal ones
+
+
+def same_apart_from_wall_clock(a: Any, b: Any, path: str = "") -> list[str]:
+    """Where two result documents differ (floats within FLOAT_ABS_TOL), wall-clock fields left out."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        keys = (set(a) | set(b)) - WALL_CLOCK_FIELDS
+        return [
+            d for k in sorted(keys) for d in same_apart_from_wall_clock(a.get(k), b.get(k), f"{path}.{k}")
+        ]
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return [f"{path}: {len(a)} items against {len(b)}"]
+        return [
+            d
+            for i, (x, y) in enumerate(zip(a, b, strict=True))
+            for d in same_apart_from_wall_clock(x, y, f"{path}[{i}]")
+        ]
+    if isinstance(a, float) and isinstance(b, float):
+        return [] if math.isclose(a, b, rel_tol=0.0, abs_tol=FLOAT_ABS_TOL) else [f"{path}: {a} against {b}"]
+    return [] if a == b and type(a) is type(b) else [f"{path}: {a!r} against {b!r}"]
+
+
+def test_two_fast_launches_with_the_same_seed_give_the_same_result(tmp_path: Path) -> None:
+    scene = tmp_path / "p3-p4.toml"
+    scene.write_text(SHORT_ROUTE_SCENE)
+    runs = [run_route("--scene", str(scene), "--seed", "3") for _ in range(2)]
+
+    for code, result, err in runs:
+        assert "mode" in result, f"no result: {result}\n{err[-5000:]}"
+        assert [f["fixture"] for f in result["fixtures"]] == ["P3", "P4"], result
+        # A stall (a process that did not take a tick in time) would void the comparison.
+        assert "lock-step: no " not in err, err[-5000:]
+        assert code in (0, 1), err[-5000:]
+    (_, first, _), (_, second, _) = runs
+    assert same_apart_from_wall_clock(first, second) == []
+
+
+def test_results_that_differ_anywhere_but_in_a_float_s_last_bits_are_told_apart() -> None:
+    doc = {"fixtures": [{"outcome": "success", "attempts": [{"height_mm": 0.55, "zeta": [0, 1]}]}]}
+    assert same_apart_from_wall_clock(doc, json.loads(json.dumps(doc))) == []
+    other = json.loads(json.dumps(doc))
+    other["fixtures"][0]["attempts"][0]["height_mm"] = 0.56
+    assert same_apart_from_wall_clock(doc, other) == [".fixtures[0].attempts[0].height_mm: 0.55 against 0.56"]
+    other["fixtures"][0]["attempts"][0]["zeta"] = [0, 1, 0]
+    assert len(same_apart_from_wall_clock(doc, other)) == 2
 
 
 # The console and the verdict, without processes: what the runs above rely on.
