@@ -215,7 +215,7 @@ class LockstepBarrier:
                         self._stall(p, tick, shape_seq)
                         continue
                     pending.append(p)
-                    commands_due = commands_due or p.seq >= tick
+                    commands_due = commands_due or (p.counts_commands and p.seq >= tick)
                 waiting = pending
                 if not waiting or stop():
                     return

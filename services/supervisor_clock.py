@@ -23,7 +23,9 @@ has no use for), so the supervisor looks at the cell as often as it polls in
 real time, and the sim waits for it only there; a wait with nothing to look
 at on the way is one step to its end. A party that goes silent costs a counted stall after
 its patience (the estimator's as the sim's, the vision's as the sim's for a
-follower); one whose token vanishes is no longer waited for.
+follower), counted from when the step's tick came in, as the sim counts from
+when it published it (a long step takes long before it); one whose token
+vanishes is no longer waited for.
 
 The inboxes never block the sim: they keep the newest messages, far more
 than a step brings, and are emptied at every step.
@@ -91,6 +93,8 @@ class LockstepIntake:
         vision: wait for the vision stub's acks and frames (it follows the clock).
         period_s: the sim's control period: one tick [s].
         step_ticks: ticks between two steps, >= 1.
+        now: the wall clock the patience is counted on [s] (a test's own; the hand-back
+            after ``WAKE_S`` is on the monotonic clock).
     """
 
     def __init__(
@@ -105,6 +109,7 @@ class LockstepIntake:
         vision: bool,
         period_s: float,
         step_ticks: int,
+        now: Callable[[], float] = time.monotonic,
     ) -> None:
         if type(step_ticks) is not int or step_ticks < 1:
             raise ValueError(f"step_ticks must be an int >= 1, got {step_ticks!r}")
@@ -112,6 +117,7 @@ class LockstepIntake:
             raise ValueError(f"period_s must be > 0, got {period_s!r}")
         self.arms = arms
         self.period_s = period_s
+        self._now = now
         self.step_ticks = step_ticks
         self.estimation = estimation
         self.vision = vision
@@ -123,9 +129,10 @@ class LockstepIntake:
         self._indicators = -1  # the newest tick the estimator published indicators of
         self._vision_seq = -1  # the newest true shape the vision stub acked
         self._vision_sent = 0  # the frames that ack counts
-        self._estimator_gone = False
-        self._vision_gone = False
-        self._asked: float | None = None  # when the current step was acked (monotonic) [s]
+        self._gone: set[str] = set()  # "estimator", "vision": their tokens vanished
+        self._asked = False  # the current step is acked
+        self._arrived: float | None = None  # when the current step's tick came in (``now``) [s]
+        self._without_estimator = False  # the current step stalled on it and goes on without
         self._shape_due = -1  # the newest true shape the sim published up to the tick awaited
         self._frames: list[CableShape] = []  # taken while waiting, handed on with the step
         self._frames_received = 0
@@ -188,7 +195,7 @@ class LockstepIntake:
             if alive:
                 return
             with self._cv:
-                setattr(self, f"_{who}_gone", True)
+                self._gone.add(who)
                 self._cv.notify_all()
             logger.warning("lock-step: the %s is gone (%s); steps no longer wait for it", who, key)
 
@@ -211,11 +218,13 @@ class LockstepIntake:
         target = self.tick + self.step_ticks
         if until_s is not None:  # the tolerance: a sim time that is a whole tick, off by rounding
             target = max(target, math.ceil(until_s / self.period_s - 1e-6))
-        if self._asked is None:
+        if not self._asked:
             # Done with every tick before the target: the sim waits for this follower there only.
             self.clock.ack(target - 1, self._stamp_ns)
-            self._asked = time.monotonic()
+            self._asked = True
+            self._arrived = None
             self._shape_due = -1
+            self._without_estimator = False
         woke = time.monotonic()
         with self._cv:
             while not self._tick_in(target):
@@ -236,12 +245,16 @@ class LockstepIntake:
         """Under the lock: both states of ``target`` and its indicators (or a stall) are in."""
         if len(self._states) < len(self.arms) or min(s.seq for s in self._states.values()) < target:
             return False
-        if not self.estimation or self._estimator_gone or self._indicators >= target:
+        if self._arrived is None:
+            self._arrived = self._now()
+        if not self.estimation or self._without_estimator or "estimator" in self._gone:
             return True
-        assert self._asked is not None
-        if time.monotonic() - self._asked < ESTIMATOR_PATIENCE_S:
+        if self._indicators >= target:
+            return True
+        if self._now() - self._arrived < ESTIMATOR_PATIENCE_S:
             return False
         self._stall(f"no indicators of tick {target} from the estimator after {ESTIMATOR_PATIENCE_S:g} s")
+        self._without_estimator = True
         return True
 
     def _frames_in_hand(self) -> bool:
@@ -257,10 +270,10 @@ class LockstepIntake:
             return True
         with self._cv:
             acked = self._vision_seq >= self._shape_due
-            if self._vision_gone or (acked and self._frames_received >= self._vision_sent):
+            if "vision" in self._gone or (acked and self._frames_received >= self._vision_sent):
                 return True
-            assert self._asked is not None
-            if time.monotonic() - self._asked >= VISION_PATIENCE_S:
+            assert self._arrived is not None  # the tick is in before its frames are waited for
+            if self._now() - self._arrived >= VISION_PATIENCE_S:
                 self._stall(
                     f"no ack of shape {self._shape_due} with its frames from vision after "
                     f"{VISION_PATIENCE_S:g} s (shape {self._vision_seq} acked, "
@@ -286,7 +299,7 @@ class LockstepIntake:
             feed.on_shape(f)
         self.tick = min(s.seq for s in states.values())
         self._stamp_ns = min(s.stamp_ns for s in states.values())
-        self._asked = None
+        self._asked = False
 
     def _stall(self, why: str) -> None:
         self.stalls += 1

@@ -5,7 +5,7 @@ true shape up to it with the frames that ack counts, and hands on all that came 
 from __future__ import annotations
 
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -131,8 +131,11 @@ class Cell:
             self.indicators.put(indicators(n))
 
 
+Fixture = tuple[Cell, InMemoryBus]  # the cell's buses, and the supervisor's
+
+
 @pytest.fixture
-def cell() -> Iterator[tuple[Cell, InMemoryBus]]:
+def cell() -> Iterator[Fixture]:
     network = InMemoryNetwork()
     stack: list[InMemoryBus] = []
     try:
@@ -145,10 +148,13 @@ def cell() -> Iterator[tuple[Cell, InMemoryBus]]:
             b.close()
 
 
-def intake(bus: InMemoryBus, *, vision: bool = True) -> LockstepIntake:
+def intake(
+    bus: InMemoryBus, *, vision: bool = True, now: Callable[[], float] | None = None
+) -> LockstepIntake:
+    kw = {} if now is None else {"now": now}
     return LockstepIntake(
         bus, KEYS, ARMS, role="supervisor", detector="cci", estimation=True, vision=vision,
-        period_s=PERIOD_S, step_ticks=STEP,
+        period_s=PERIOD_S, step_ticks=STEP, **kw,
     )  # fmt: skip
 
 
@@ -159,7 +165,9 @@ def step_in_thread(clock: LockstepIntake, feed: Recorder, **kw: float) -> tuple[
     return t, out
 
 
-def test_a_step_acks_the_tick_in_hand_with_the_commands_and_hands_on_all_up_to_the_next(cell) -> None:  # type: ignore[no-untyped-def]
+def test_a_step_acks_the_tick_in_hand_with_the_commands_and_hands_on_all_up_to_the_next(
+    cell: Fixture,
+) -> None:
     c, bus = cell
     clock = intake(bus)
     feed = Recorder()
@@ -190,7 +198,7 @@ def test_a_step_acks_the_tick_in_hand_with_the_commands_and_hands_on_all_up_to_t
     assert clock.tick == 4 and clock.stalls == 0
 
 
-def test_a_step_waits_for_the_estimators_indicators_of_its_tick(cell) -> None:  # type: ignore[no-untyped-def]
+def test_a_step_waits_for_the_estimators_indicators_of_its_tick(cell: Fixture) -> None:
     c, bus = cell
     clock = intake(bus, vision=False)
     c.tick(1)
@@ -203,7 +211,7 @@ def test_a_step_waits_for_the_estimators_indicators_of_its_tick(cell) -> None:  
     assert out == [True] and clock.tick == 2 and clock.stalls == 0
 
 
-def test_a_step_waits_for_the_vision_ack_of_each_shape_so_far_and_the_frames_it_counts(cell) -> None:  # type: ignore[no-untyped-def]
+def test_a_step_waits_for_the_vision_ack_of_each_shape_so_far_and_the_frames_it_counts(cell: Fixture) -> None:
     c, bus = cell
     clock = intake(bus)
     feed = Recorder()
@@ -222,7 +230,7 @@ def test_a_step_waits_for_the_vision_ack_of_each_shape_so_far_and_the_frames_it_
     assert out == [True] and ("frame", 1) in feed.got and clock.stalls == 0
 
 
-def test_a_wait_with_nothing_to_look_at_is_one_step_to_its_end(cell) -> None:  # type: ignore[no-untyped-def]
+def test_a_wait_with_nothing_to_look_at_is_one_step_to_its_end(cell: Fixture) -> None:
     c, bus = cell
     clock = intake(bus, vision=False)
     t, out = step_in_thread(clock, Recorder(), until_s=0.010)
@@ -233,7 +241,9 @@ def test_a_wait_with_nothing_to_look_at_is_one_step_to_its_end(cell) -> None:  #
     assert [a.seq for a in c.acks] == [9]  # the sim need not wait for it before tick 10
 
 
-def test_a_step_stopped_takes_nothing_and_the_next_call_waits_for_the_same_tick_unacked(cell) -> None:  # type: ignore[no-untyped-def]
+def test_a_step_stopped_takes_nothing_and_the_next_call_waits_for_the_same_tick_unacked(
+    cell: Fixture,
+) -> None:
     c, bus = cell
     clock = intake(bus, vision=False)
     feed = Recorder()
@@ -245,7 +255,7 @@ def test_a_step_stopped_takes_nothing_and_the_next_call_waits_for_the_same_tick_
     assert [a.seq for a in c.acks] == [1] and clock.tick == 2
 
 
-def test_a_vanished_estimator_is_no_longer_waited_for(cell) -> None:  # type: ignore[no-untyped-def]
+def test_a_vanished_estimator_is_no_longer_waited_for(cell: Fixture) -> None:
     c, bus = cell
     clock = intake(bus, vision=False)
     c.est_token.undeclare()
@@ -255,7 +265,9 @@ def test_a_vanished_estimator_is_no_longer_waited_for(cell) -> None:  # type: ig
     assert clock.tick == 2 and clock.stalls == 0
 
 
-def test_a_silent_estimator_costs_a_counted_stall_after_its_patience(cell, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+def test_a_silent_estimator_costs_a_counted_stall_after_its_patience(
+    cell: Fixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
     monkeypatch.setattr(supervisor_clock, "ESTIMATOR_PATIENCE_S", 0.01)
     c, bus = cell
     clock = intake(bus, vision=False)
@@ -264,3 +276,19 @@ def test_a_silent_estimator_costs_a_counted_stall_after_its_patience(cell, monke
     t, out = step_in_thread(clock, Recorder())
     t.join(DONE_S)
     assert out == [True] and clock.tick == 2 and clock.stalls == 1
+
+
+def test_a_long_steps_patience_runs_from_when_its_tick_came_in_not_from_the_ack(cell: Fixture) -> None:
+    c, bus = cell
+    clock_s = [0.0]  # the intake's wall clock, moved by the test alone
+    clock = intake(bus, vision=False, now=lambda: clock_s[0])
+    t, out = step_in_thread(clock, Recorder(), until_s=0.010)
+    for n in range(1, 10):
+        c.tick(n)
+    clock_s[0] = 10 * supervisor_clock.ESTIMATOR_PATIENCE_S  # the step took long to come in
+    c.tick(10, estimator=False)
+    t.join(STILL_WAITING_S)
+    assert t.is_alive() and clock.stalls == 0  # its indicators are due from now on, not late
+    c.indicators.put(indicators(10))
+    t.join(DONE_S)
+    assert out == [True] and clock.tick == 10 and clock.stalls == 0
