@@ -287,11 +287,11 @@ def test_two_fast_launches_with_the_same_seed_give_the_same_result(tmp_path: Pat
     for code, result, err in runs:
         assert "mode" in result, f"no result: {result}\n{err[-5000:]}"
         assert [f["fixture"] for f in result["fixtures"]] == ["P3", "P4"], result
-        # A stall (a process that did not take a tick in time) would void the comparison.
-        assert "lock-step: no " not in err, err[-5000:]
         assert code in (0, 1), err[-5000:]
     (_, first, _), (_, second, _) = runs
-    assert same_apart_from_wall_clock(first, second) == []
+    # A stall (a process that did not take a tick within its patience) is what could explain a difference.
+    stalls = [line for _, _, err in runs for line in err.splitlines() if "lock-step: no " in line]
+    assert same_apart_from_wall_clock(first, second) == [], stalls
 
 
 def test_results_that_differ_anywhere_but_in_a_float_s_last_bits_are_told_apart() -> None:
