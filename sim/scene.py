@@ -1,12 +1,15 @@
-"""The cell's scene: arms, harness board, fixtures, cable; defaults and the TOML loader.
+"""The cell's scene: arms, harness board, fixtures, cable; defaults, the TOML loader and writer.
 
 Defaults are the paper's Table III board (four fixtures P1..P4 with the offsets
 U1 δz = -10 mm, C1 δz = +5 mm, C3 δz = +5 mm, C3 δz = 0). A TOML scene file
 overrides any part of it; see ``sim/assets/table3.toml`` for every key.
+``scene_to_toml`` writes a whole scene as such a file (a trial's cell as built,
+for the sim process to build the very same one).
 """
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field, fields, replace
@@ -397,3 +400,63 @@ def clip_catalogue(tables: Any) -> dict[str, ClipSpec]:
         except TypeError as exc:
             raise ConfigError(where, table, f"must give every key of a new clip or a base: {exc}") from None
     return out
+
+
+# --------------------------------------------------------------------------- writer
+
+
+def _toml_value(where: str, v: Any) -> str:
+    """One TOML value: floats by ``repr`` (the shortest text that reads back as the same double)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ConfigError(where, v, "must be finite to be written as TOML")
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string is a TOML basic string
+    if isinstance(v, tuple | list):
+        return "[" + ", ".join(_toml_value(f"{where}[{i}]", x) for i, x in enumerate(v)) + "]"
+    raise ConfigError(where, v, "must be a bool, number, string or sequence of them")
+
+
+def _toml_table(header: str, obj: Any, skip: tuple[str, ...] = ()) -> list[str]:
+    where = header.strip("[]")
+    lines = [header]
+    for f in fields(obj):
+        if f.name not in skip:
+            lines.append(f"{f.name} = {_toml_value(f'{where}.{f.name}', getattr(obj, f.name))}")
+    return lines
+
+
+def scene_to_toml(scene: Scene) -> str:
+    """``scene`` as a scene file: every key written, so ``scene_from_dict`` builds an equal ``Scene``.
+
+    A fixture whose clip is not the catalogue's entry of its name gets a
+    ``[clips.<name>]`` table with every key of its spec.
+
+    Raises:
+        ConfigError: two fixtures name one clip with different specs (a scene
+            file's clips are known by name), or a value TOML cannot hold.
+    """
+    clips: dict[str, ClipSpec] = {}
+    for f in scene.fixtures:
+        seen = clips.setdefault(f.clip, f.spec)
+        if seen != f.spec:
+            raise ConfigError(f"fixtures.{f.name}.spec", f.spec, f"must equal the other {f.clip!r} fixtures'")
+    lines = [f"name = {_toml_value('name', scene.name)}"]
+    lines += [f"timestep_s = {_toml_value('timestep_s', scene.timestep_s)}"]
+    lines += [f"control_period_s = {_toml_value('control_period_s', scene.control_period_s)}", ""]
+    for arm in scene.arms:
+        lines += _toml_table(f"[arms.{arm.name}]", arm, skip=("name",)) + [""]
+    lines += _toml_table("[board]", scene.board) + [""]
+    for f in scene.fixtures:
+        lines += _toml_table("[[fixtures]]", f, skip=("spec",)) + [""]
+    lines += _toml_table("[cable]", scene.cable) + [""]
+    lines += _toml_table("[sensor]", scene.sensor) + [""]
+    for name, spec in clips.items():
+        if CLIP_CATALOGUE.get(name) != spec:
+            lines += _toml_table(f"[clips.{name}]", spec, skip=("name",)) + [""]
+    return "\n".join(lines)

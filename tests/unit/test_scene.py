@@ -23,6 +23,7 @@ from sim.scene import (
     SensorModel,
     load_scene,
     scene_from_dict,
+    scene_to_toml,
 )
 
 # Rotation matrix entries computed two ways (mujoco vs. the expected axes) [-].
@@ -292,3 +293,70 @@ def test_a_bad_clip_table_raises_a_config_error_naming_the_key(clips: dict, name
     with pytest.raises(ConfigError) as err:
         scene_from_dict({"clips": clips})
     assert err.value.name == name and valid in err.value.valid
+
+
+# ============================================================== the writer
+def _varied_scene() -> Scene:
+    """Every part changed from the defaults: odd floats, a catalogue clip overridden, a new clip."""
+    c1 = dataclasses.replace(CLIP_CATALOGUE["C1"], throat_gap_m=0.0035 + 1e-17 * 3, friction=0.1 + 0.2)
+    new = dataclasses.replace(CLIP_CATALOGUE["C2"], name="Wide", hinge_stiffness_nm_rad=2.0 / 3.0)
+    return Scene(
+        name="varied trial",
+        arms=(ArmMount("left", (0.01, 0.3 + 1e-9, 0.0), 1.5), ArmMount("right", (0.0, -0.3, 0.002))),
+        board=Board(center_xy_m=(0.551, 0.0), top_z_m=0.05 + 1e-4 / 3),
+        fixtures=(
+            Fixture(
+                "T",
+                "C1",
+                (0.52 + 0.0004321, 0.18 - 1e-5 / 7),
+                yaw_deg=-90.0 + 0.37,
+                dz_m=-0.0003 / 9,
+                spec=c1,
+            ),
+            Fixture("W", "Wide", (0.6, -0.1), yaw_deg=-100.0, spec=new),
+            Fixture("U", "U1", (0.5, 0.1), dz_m=-0.01),
+        ),
+        cable=CableSetup(
+            variant="S",
+            length_m=0.12,
+            segments=12,
+            span_m=0.12,
+            start_fixture="T",
+            approach_m=0.02 - 0.003 / 7,
+            grasp_offset_m=0.0049 / 3,
+        ),  # fmt: skip
+        sensor=SensorModel(
+            force_noise_n=0.2, friction_in_estimate=False, filter_cutoff_hz=0.0, latency_ms=2.0
+        ),
+        timestep_s=0.0005,
+    )
+
+
+def test_a_written_scene_reads_back_equal_field_by_field(tmp_path: Path) -> None:
+    scene = _varied_scene()
+    path = write_scene(tmp_path, scene_to_toml(scene))
+    back = load_scene(path)
+    assert back == scene
+    # Equal doubles, not merely close ones: the sim process must build the very same cell.
+    assert back.fixtures[0].xy_m == scene.fixtures[0].xy_m and back.fixtures[0].spec == scene.fixtures[0].spec
+
+
+def test_a_written_default_scene_reads_back_as_the_default() -> None:
+    assert scene_from_dict(tomllib.loads(scene_to_toml(Scene())), name="x") == Scene()
+
+
+def test_only_clips_that_differ_from_the_catalogue_get_a_clips_table() -> None:
+    raw = tomllib.loads(scene_to_toml(_varied_scene()))
+    assert sorted(raw["clips"]) == ["C1", "Wide"]
+    assert "clips" not in tomllib.loads(scene_to_toml(Scene()))
+
+
+def test_two_fixtures_naming_one_clip_with_different_specs_cannot_be_written() -> None:
+    soft = dataclasses.replace(CLIP_CATALOGUE["C1"], hinge_stiffness_nm_rad=0.01)
+    scene = Scene(
+        fixtures=(Fixture("A", "C1", (0.5, 0.1)), Fixture("B", "C1", (0.5, -0.1), spec=soft)),
+        cable=CableSetup(start_fixture="A"),
+    )
+    with pytest.raises(ConfigError) as err:
+        scene_to_toml(scene)
+    assert err.value.name == "fixtures.B.spec"
