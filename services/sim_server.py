@@ -661,6 +661,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default: 0)")
     p.add_argument(
+        "--robot-seed",
+        type=int,
+        default=None,
+        help="seed of the robots' fixed estimate errors (torque sensor offsets, model error; "
+        "default: --seed)",
+    )
+    p.add_argument(
         "--start-fixture",
         default=None,
         help="one-fixture runs: the cable starts in front of this fixture and is the held "
@@ -747,6 +754,8 @@ def main(argv: list[str] | None = None) -> int:
     except ClipFixError as exc:
         return refuse("clipfix-sim", exc)
     logger.info("scene %s: %s", scene.name, scene)
+    robot_seed = args.seed if args.robot_seed is None else args.robot_seed
+    logger.info("seeds: sensor noise %d, robots' fixed errors %d", args.seed, robot_seed)
     logger.info(
         "bus %s, cell %s, clock %s, truth %g Hz, shape %g Hz",
         config,
@@ -757,7 +766,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.cpu is not None:
         run_on_cpu(args.cpu)  # before the bus: its threads start here and stay on it
-    cell = Cell(scene, seed=args.seed)
+    cell = Cell(scene, seed=args.seed, robot_seed=robot_seed)
     runner = CellRunner(cell)
     with Shutdown() as shutdown, cpu_latency, ZenohBus(config) as bus:
         server = SimServer(
