@@ -615,7 +615,8 @@ class ClipTruth(Message):
 
     The sim sends one per window of ticks (``--truth-hz``, every tick at 1000):
     a contact seen in any tick of the window counts, ``force_n`` is the
-    window's largest, ``in_pocket`` is the state at its last tick.
+    window's largest (``resist_y_n`` too: the force the experiments' truth
+    peaks on), ``in_pocket`` is the state at its last tick.
     """
 
     stamp_ns: int  # sim time of the window's last tick [ns]
@@ -626,10 +627,18 @@ class ClipTruth(Message):
     in_pocket: BoolArray = bool_array(-1)  # cable is inside the clip pocket
     at_rear_wall: BoolArray = bool_array(-1)  # cable touches the pocket's rear wall
     force_n: FloatArray = array(-1)  # contact force magnitude cable <-> clip [N]
+    resist_y_n: FloatArray = array(-1)  # that force on the cable along -y of the clip's frame [N]
 
     def check(self) -> None:
         n = len(self.clips)
-        for name in ("touching_opening", "touching_base", "in_pocket", "at_rear_wall", "force_n"):
+        for name in (
+            "touching_opening",
+            "touching_base",
+            "in_pocket",
+            "at_rear_wall",
+            "force_n",
+            "resist_y_n",
+        ):
             length = len(getattr(self, name))
             if length != n:
                 raise self.invalid(name, f"expected {n} entries (one per clip), got {length}")

@@ -461,6 +461,7 @@ class SimServer:
                         in_pocket=t.in_pocket,
                         at_rear_wall=t.at_rear_wall,
                         force_n=t.force_n,
+                        resist_y_n=t.resist_y_n,
                     )
                 )
         if self._pub_shape is not None and seq % self._shape_every == 0:

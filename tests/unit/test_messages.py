@@ -91,6 +91,7 @@ def make_clip_truth(rng: np.random.Generator) -> ClipTruth:
         in_pocket=np.array([False, True, False]),
         at_rear_wall=np.array([False, True, False]),
         force_n=rng.uniform(0.0, 5.0, size=3),
+        resist_y_n=rng.uniform(-5.0, 5.0, size=3),
     )
 
 
@@ -214,6 +215,7 @@ def test_lists_and_numpy_scalars_are_accepted_and_normalised() -> None:
         in_pocket=[False],  # type: ignore[arg-type]
         at_rear_wall=[False],  # type: ignore[arg-type]
         force_n=[2],  # type: ignore[arg-type]
+        resist_y_n=[-1],  # type: ignore[arg-type]
     )
 
     assert type(msg.stamp_ns) is int and type(msg.seq) is int and msg.grasp is False
@@ -250,6 +252,7 @@ def test_an_empty_clip_truth_is_valid() -> None:
         in_pocket=np.zeros(0, dtype=bool),
         at_rear_wall=np.zeros(0, dtype=bool),
         force_n=np.zeros(0),
+        resist_y_n=np.zeros(0),
     )
 
     assert decode(encode(empty)) == empty

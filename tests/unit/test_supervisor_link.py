@@ -19,7 +19,15 @@ def event(attempt: int, zeta: list[int], detector: str = "cci") -> ContactEvent:
 def truth(**flags: bool) -> ClipTruth:
     one = {k: np.array([flags.get(k, False)]) for k in ("touching_opening", "touching_base", "in_pocket")}
     force = np.array([5.0 if any(flags.values()) else 0.0])
-    return ClipTruth(stamp_ns=0, seq=0, clips=("P1",), at_rear_wall=np.array([False]), force_n=force, **one)
+    return ClipTruth(
+        stamp_ns=0,
+        seq=0,
+        clips=("P1",),
+        at_rear_wall=np.array([False]),
+        force_n=force,
+        resist_y_n=force,
+        **one,
+    )
 
 
 def state(arm: str, mp_id: int) -> ArmState:
