@@ -1,4 +1,4 @@
-"""Object frames: unit quaternions (w, x, y, z) to rotations, in one place."""
+"""Object frames: unit quaternions (w, x, y, z) to rotations, and forces read along an axis, in one place."""
 
 from __future__ import annotations
 
@@ -27,3 +27,15 @@ def insertion_axis(quat_wxyz: Sequence[float] | np.ndarray) -> tuple[float, floa
     """
     w, x, y, z = (float(v) for v in quat_wxyz)
     return (2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x))
+
+
+def along(axis: tuple[float, float, float], v: Sequence[float]) -> float:
+    """The component of ``v`` (its first three entries) along ``axis``, in plain floats.
+
+    The estimator's tick assembler reads every force with it; whoever must get
+    the very same numbers (the experiments' in-process trials) reads them with
+    it too: another order of the sum, or a numpy dot product, can differ in
+    the last bit.
+    """
+    ax, ay, az = axis
+    return ax * v[0] + ay * v[1] + az * v[2]

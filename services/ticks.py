@@ -12,8 +12,8 @@ offline replay compute exactly the same ticks from the same messages:
   frame gives the insertion axis y, the MP name the phase. A tick whose context
   has not arrived waits up to ``context_wait_ticks`` ticks, then goes out read
   as ``Phase.OTHER`` and counts as ``stale``;
-- ``f_c_raw = y . (F_left + F_right)`` from ``O_F_ext_hat_K`` and ``f_push`` the
-  same from ``O_F_ff_K``.
+- ``f_c_raw = y . F_left + y . F_right`` from ``O_F_ext_hat_K`` and ``f_push``
+  the same from ``O_F_ff_K``, each product by ``common.frames.along``.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from dataclasses import dataclass
 
-from common.frames import insertion_axis
+from common.frames import along, insertion_axis
 from common.messages import ArmState, MPContext
 from services.core.estimator import Phase
 
@@ -164,17 +164,15 @@ class TickAssembler:
         else:
             phase, attempt = ctx.phase, ctx.attempt
             self._axis, self._fixture = ctx.axis, ctx.fixture
-        ax, ay, az = self._axis
         f_c = 0.0
         f_p = 0.0
         wall = 0
         stamp = 0
+        axis = self._axis
         for s in slot.values():
             # tolist(): plain floats, far cheaper than indexing numpy scalars
-            e0, e1, e2 = s.O_F_ext_hat_K[:3].tolist()
-            p0, p1, p2 = s.O_F_ff_K[:3].tolist()
-            f_c += ax * e0 + ay * e1 + az * e2
-            f_p += ax * p0 + ay * p1 + az * p2
+            f_c += along(axis, s.O_F_ext_hat_K.tolist())
+            f_p += along(axis, s.O_F_ff_K.tolist())
             wall = max(wall, s.wall_ns)
             stamp = s.stamp_ns
         return Tick(seq, stamp, f_c, f_p, phase, mp_id, attempt, self._fixture, wall)

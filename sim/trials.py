@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from common.frames import quat_to_mat
+from common.frames import along, insertion_axis
 from common.primitives import FixtureFrame, object_coords
 from sim.physics import Cell
 from sim.runner import ArmSnapshot, CellRunner
@@ -39,6 +39,7 @@ class TrialRecord:
     at_rear_wall: np.ndarray
     hand_y_m: np.ndarray  # mean of both hands, object frame
     hand_z_m: np.ndarray
+    mp_id: np.ndarray  # the set-point in force (``ArmState.mp_id``)
     states: list[dict[str, ArmSnapshot]] = field(default_factory=list, repr=False)
 
     def phase_mask(self, name: str) -> np.ndarray:
@@ -70,9 +71,10 @@ def run_trial(
         spec, frame, resolved_params(spec, fx.dz_m, sc.cable.span_m, sc.cable.approach_m), sc.control_period_s
     )
     ci = cell.clip_names.index(spec.fixture)
-    # The arms' forces are read along the insertion axis the commander knows; the
-    # clip's resistance (the truth) along the clip's own, as built.
-    y_axis = quat_to_mat(np.asarray(quat, dtype=float))[:, 1]
+    # The arms' forces are read along the insertion axis the commander knows, exactly as the
+    # estimator process reads them (``services.ticks``): the same axis, the same sums, bit for
+    # bit. The clip's resistance (the truth) is along the clip's own axis, as built.
+    y_axis = insertion_axis(quat)
     rows: list[tuple[float, ...]] = []
     states: list[dict[str, ArmSnapshot]] = []
     orders = script.start()
@@ -90,8 +92,8 @@ def run_trial(
             (
                 cell.time_s,
                 phase,
-                sum(float(y_axis @ s.O_F_ff_K[:3]) for s in snaps.values()),
-                sum(float(y_axis @ s.O_F_ext_hat_K[:3]) for s in snaps.values()),
+                sum(along(y_axis, s.O_F_ff_K.tolist()) for s in snaps.values()),
+                sum(along(y_axis, s.O_F_ext_hat_K.tolist()) for s in snaps.values()),
                 float(tr.resist_y_n[ci]),
                 float(tr.touching_opening[ci]),
                 float(tr.touching_base[ci]),
@@ -99,6 +101,7 @@ def run_trial(
                 float(tr.at_rear_wall[ci]),
                 float(np.mean([h[1] for h in hands])),
                 float(np.mean([h[2] for h in hands])),
+                next(iter(snaps.values())).mp_id,
             )
         )
         if keep_states:
@@ -122,5 +125,6 @@ def run_trial(
         at_rear_wall=a[:, 8] > 0.5,
         hand_y_m=a[:, 9],
         hand_z_m=a[:, 10],
+        mp_id=a[:, 11].astype(int),
         states=states,
     )

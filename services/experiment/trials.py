@@ -22,10 +22,10 @@ from services.core.estimator import DETECTORS, ContactEstimator, EstimatorConfig
 from services.core.scoring import Truth, lenient, strict
 from services.experiment.variation import Variation
 from sim.scene import CableSetup, Fixture, Scene, SensorModel
-from sim.trials import TrialRecord, TrialSpec, run_trial
+from sim.trials import PHASES, TrialRecord, TrialSpec, run_trial
 
-PHASE_OF_TRIAL = {0: Phase.OTHER, 1: Phase.CONTACT, 2: Phase.PAUSE, 3: Phase.INSERTION, 4: Phase.OTHER}
-INSERTION = 3
+INSERTION = PHASES.index("insertion")
+ATTEMPT = 1  # a trial is one clip-fixing attempt
 REAR_CONTACT_HOLD_S = 0.020  # how long a rear-wall contact lasts unbroken to count [s]
 # The three fixture poses of Tables I (the paper's P1..P3): positions on the
 # board and opening directions differ, so the arms' postures do.
@@ -127,11 +127,17 @@ def truth_of(r: TrialRecord) -> Truth:
 
 def _feed(est: ContactEstimator, r: TrialRecord) -> Iterator[Output]:
     """The estimator's output at each tick of the trial, fed as the estimator process feeds it
-    (the trial is one attempt; its phase index stands for the MP id)."""
+    (``services.ticks``: the tick's sim time, its forces, its MP read as a phase, its MP id;
+    the trial is one attempt)."""
+    phases = [Phase.of_mp(name) for name in PHASES]
     for i in range(len(r.t_s)):
-        ph = int(r.phase[i])
         yield est.update(
-            int(round(r.t_s[i] * 1e9)), float(r.f_meas_n[i]), float(r.f_push_n[i]), PHASE_OF_TRIAL[ph], ph, 1
+            int(round(r.t_s[i] * 1e9)),
+            float(r.f_meas_n[i]),
+            float(r.f_push_n[i]),
+            phases[int(r.phase[i])],
+            int(r.mp_id[i]),
+            ATTEMPT,
         )
 
 

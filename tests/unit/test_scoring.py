@@ -90,7 +90,9 @@ def test_a_graze_of_the_rear_wall_is_not_its_contact_a_lasting_touch_is() -> Non
     wall = np.zeros(n, bool)
     wall[55:60] = True  # a 5 ms graze as it snaps in
     wall[120:] = True  # then for good
-    r = TrialRecord(t, np.full(n, 3), force, force, force, wall, wall, pocket, wall, force, force)
+    r = TrialRecord(
+        t, np.full(n, 3), force, force, force, wall, wall, pocket, wall, force, force, np.full(n, 4)
+    )
     truth = truth_of(r)
     assert (truth.force_peak_s, truth.pocket_s) == pytest.approx((0.040, 0.050))
     assert truth.rear_wall_s == pytest.approx(0.120)
