@@ -199,8 +199,38 @@ def score(result: dict[str, Any], gd: float) -> dict[str, Any]:
     return result
 
 
-def run_one(job: tuple[Setting, int, int, Protocol]) -> tuple[dict[str, Any], np.ndarray]:
-    """Trial ``k`` of a setting: its result (JSON-able) and its per-tick columns (T, len(COLUMNS))."""
+Job = tuple[Setting, int, int, Protocol]  # (setting, trial k, the run's seed, protocol)
+
+
+@dataclass(frozen=True)
+class TrialPlan:
+    """Trial ``k`` of a setting, drawn: its cell as the commander knows it and as built, its script.
+
+    Attributes:
+        setting: the table cell.
+        k: the trial's number in its cell.
+        seed: the run's seed.
+        protocol: the run's protocol.
+        trial_seed: the trial's own seed (``trial_seed``).
+        variation: the cell's errors, drawn from it.
+        scene: the cell as the commander knows it.
+        actual: the cell as built (``variation`` applied).
+        spec: the scripted trial (``sim.script``).
+    """
+
+    setting: Setting
+    k: int
+    seed: int
+    protocol: Protocol
+    trial_seed: int
+    variation: Variation
+    scene: Scene
+    actual: Scene
+    spec: TrialSpec
+
+
+def plan_of(job: Job) -> TrialPlan:
+    """Draw trial ``k`` of a setting: the same plan on every run and machine."""
     s, k, seed, p = job
     ts = trial_seed(seed, s, k)
     var = Variation.draw(np.random.default_rng(ts)) if p.vary else Variation(noise_seed=ts)
@@ -209,33 +239,64 @@ def run_one(job: tuple[Setting, int, int, Protocol]) -> tuple[dict[str, Any], np
     )
     scene = scene_of(s, p.sensor)
     spec = TrialSpec("T", 0.0, params=params, seed=var.noise_seed, robot_seed=p.robot_seed)
-    r = run_trial(spec, scene, actual=var.apply(scene, "T"))
-    cols, events = estimate(r, p.estimator)
+    return TrialPlan(s, k, seed, p, ts, var, scene, var.apply(scene, "T"), spec)
+
+
+def result_of(
+    plan: TrialPlan,
+    r: TrialRecord,
+    events: list[list[tuple[float, int]]],
+    zeta: list[list[int]],
+    fc_sweep: dict[str, list[list[float]]],
+) -> dict[str, Any]:
+    """A trial's result (JSON-able, scored) from its record and its estimator's judgement.
+
+    Args:
+        plan: the trial.
+        r: what the trial did (the truth, the phases, the clock).
+        events: per detector (``DETECTORS`` order), its insertion events as (time [s], new state).
+        zeta: per detector, its state sequence over the trial.
+        fc_sweep: the F_c baseline's insertion events at each threshold of the sweep (``_fc_sweep``).
+    """
     truth = truth_of(r)
     ins = r.phase == INSERTION
     t0 = float(r.t_s[np.flatnonzero(ins)[0]])
     det: dict[str, Any] = {
-        name: {
-            "events": [[round(t - t0, 4), st] for t, st in events[d]],
-            "zeta": [int(z) for z in _zeta(cols, d)],
-        }
+        name: {"events": [[round(t - t0, 4), st] for t, st in events[d]], "zeta": zeta[d]}
         for d, name in enumerate(DETECTORS)
     }
     result = {
-        "setting": asdict(s),
-        "trial": k,
-        "trial_seed": ts,
-        "protocol_id": protocol_id(p, seed),
-        "variation": asdict(var),
+        "setting": asdict(plan.setting),
+        "trial": plan.k,
+        "trial_seed": plan.trial_seed,
+        "protocol_id": protocol_id(plan.protocol, plan.seed),
+        "variation": asdict(plan.variation),
         "insertion_start_s": round(t0, 4),
         # Times of the insertion, from its start [s]: the events' clock.
         "truth": {f: (None if v is None else round(v - t0, 4)) for f, v in asdict(truth).items()},
         "snapped_in_contact": bool((r.in_pocket & (r.phase == 1)).any()),
         "peak_true_force_n": round(float(r.f_true_n[ins].max()), 3),
         "detectors": det,
-        "fc_sweep_events": _fc_sweep(r, p, t0),
+        "fc_sweep_events": fc_sweep,
     }
-    return score(result, group_delay_s(p)), cols.astype(np.float32)
+    return score(result, group_delay_s(plan.protocol))
+
+
+def run_in_process(job: Job) -> tuple[dict[str, Any], np.ndarray, TrialRecord]:
+    """Trial ``k`` of a setting in-process: its result, its per-tick columns (T, len(COLUMNS)), its record."""
+    plan = plan_of(job)
+    p = plan.protocol
+    r = run_trial(plan.spec, plan.scene, actual=plan.actual)
+    cols, events = estimate(r, p.estimator)
+    t0 = float(r.t_s[np.flatnonzero(r.phase == INSERTION)[0]])
+    zeta = [[int(z) for z in _zeta(cols, d)] for d in range(len(DETECTORS))]
+    return result_of(plan, r, events, zeta, _fc_sweep(r, p, t0)), cols.astype(np.float32), r
+
+
+def run_one(job: Job) -> tuple[dict[str, Any], np.ndarray]:
+    """Trial ``k`` of a setting: its result (JSON-able) and its per-tick columns (T, len(COLUMNS))."""
+    result, cols, _ = run_in_process(job)
+    return result, cols
 
 
 def _zeta(cols: np.ndarray, d: int) -> list[int]:
