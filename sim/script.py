@@ -111,13 +111,20 @@ class TrialScript:
         frame: the fixture's object frame as the commander knows it.
         params: the MPs' parameters, resolved (height, span, approach).
         control_period_s: the tick [s].
+        commander: the ``commander`` field of its set-points.
 
     Raises:
         ConfigError: ``control_period_s`` is not positive.
     """
 
     def __init__(
-        self, spec: TrialSpec, frame: FixtureFrame, params: SkillParams, control_period_s: float
+        self,
+        spec: TrialSpec,
+        frame: FixtureFrame,
+        params: SkillParams,
+        control_period_s: float,
+        *,
+        commander: str = COMMANDER,
     ) -> None:
         if not control_period_s > 0.0:
             raise ConfigError("control_period_s", control_period_s, "must be > 0 s")
@@ -126,6 +133,7 @@ class TrialScript:
         self.frame = frame
         self.params = params
         self.dt = dt
+        self.commander = commander
         stages = [
             _Stage(PHASES.index("stretch"), round(STRETCH_S / dt)),
             _Stage(PHASES.index("contact"), round(CONTACT_MAX_S / dt)),
@@ -183,7 +191,7 @@ class TrialScript:
     # ---------------------------------------------------------------- private
     def _order(self, mp: str, **kw: object) -> Order:
         self.mp_id += 1
-        cmds = set_points(mp, self.frame, self.params, commander=COMMANDER, mp_id=self.mp_id, **kw)  # type: ignore[arg-type]
+        cmds = set_points(mp, self.frame, self.params, commander=self.commander, mp_id=self.mp_id, **kw)  # type: ignore[arg-type]
         return Order(mp, self.mp_id, cmds)
 
     def _hands(self, seen: Seen) -> dict[str, tuple[float, float, float]]:
