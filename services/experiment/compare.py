@@ -141,19 +141,20 @@ def compare(
 ) -> dict[str, Any]:
     """Both judgements of one trial side by side (JSON-able).
 
-    ``identical`` holds the headline verdicts: the events (detector, state,
-    tick) over the whole trial, the truth the sim reported against the one
-    in-process, every detector's verdict under both rules, and the indicators
-    of every tick (equal doubles; a missing tick is a difference).
+    ``identical`` holds the verdicts: the events (detector, state, tick) over
+    the whole trial, the headline; the truth the sim reported against the one
+    in-process; every detector's verdict under both rules; and the indicators,
+    equal doubles at every tick whose indicators came. The estimator publishes
+    those on a latest-value topic, which may drop one under load: such ticks
+    are counted (``indicators.missing``), not compared. Its events are never dropped.
     """
     n = min(in_process.ticks, live.ticks)
     a, b = in_process.indicators[:n], live.indicators[:n]
-    same_rows = np.all((a == b) | (np.isnan(a) & np.isnan(b)), axis=1)
-    received = int(np.sum(~np.isnan(live.indicators).any(axis=1)))
-    with np.errstate(invalid="ignore"):
-        diff = np.abs(a - b)
-    col = COLUMNS.index("f_c_raw")
-    max_f_c = float(np.nanmax(diff[:, col])) if n and not np.isnan(diff[:, col]).all() else None
+    came = ~np.isnan(b).any(axis=1)
+    differ = came & ~np.all(a == b, axis=1)
+    received = int(came.sum())
+    f_c = COLUMNS.index("f_c_raw")
+    max_f_c = float(np.max(np.abs(a[came, f_c] - b[came, f_c]))) if received else None
 
     def verdicts(r: dict[str, Any]) -> dict[str, dict[str, bool]]:
         return {
@@ -167,7 +168,7 @@ def compare(
             "events": events_same,
             "truth": in_result["truth"] == live_result["truth"],
             "verdicts": verdicts(in_result) == verdicts(live_result),
-            "indicators": in_process.ticks == live.ticks and bool(same_rows.all()),
+            "indicators": in_process.ticks == live.ticks and received > 0 and not differ.any(),
         },
         "first_difference": first_difference(in_process.events, live.events),
         "ticks": {"in_process": in_process.ticks, "live": live.ticks},
@@ -177,7 +178,8 @@ def compare(
         },
         "indicators": {
             "received": received,
-            "differing_ticks": int(n - same_rows.sum()) + abs(in_process.ticks - live.ticks),
+            "missing": live.ticks - received,
+            "differing_ticks": int(differ.sum()),
             "max_abs_f_c_raw_diff_n": max_f_c,
         },
         "truth": {"in_process": in_result["truth"], "live": live_result["truth"]},
@@ -193,7 +195,7 @@ def failed(in_process: Judgement, in_result: dict[str, Any], error: str) -> dict
         "error": error,
         "ticks": {"in_process": in_process.ticks, "live": 0},
         "events": {"in_process": [list(e) for e in in_process.events], "live": []},
-        "indicators": {"received": 0, "differing_ticks": in_process.ticks, "max_abs_f_c_raw_diff_n": None},
+        "indicators": {"received": 0, "missing": 0, "differing_ticks": 0, "max_abs_f_c_raw_diff_n": None},
         "truth": {"in_process": in_result["truth"], "live": None},
         "verdicts": {"in_process": None, "live": None},
     }
@@ -210,9 +212,11 @@ def to_markdown(rows: Sequence[dict[str, Any]], header: dict[str, Any]) -> str:
         f"**Events identical (detector, state, tick): {same} / {n} trials.** "
         f"Truth identical: {sum(r['identical']['truth'] for r in rows)} / {n}; "
         f"verdicts identical: {sum(r['identical']['verdicts'] for r in rows)} / {n}; "
-        f"indicators identical at every tick: {sum(r['identical']['indicators'] for r in rows)} / {n}.",
+        f"indicators identical at every tick they came for: {sum(r['identical']['indicators'] for r in rows)}"
+        f" / {n}; ticks whose indicators a latest-value topic dropped: "
+        f"{sum(r['indicators']['missing'] for r in rows)} of {sum(r['ticks']['live'] for r in rows)}.",
         "",
-        "| setting | trial | ticks | events | identical | truth | verdicts | indicators | live wall [s] |",
+        "| setting | trial | ticks | events | identical | truth | verdicts | indicators (came) | wall [s] |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -235,7 +239,7 @@ def to_markdown(rows: Sequence[dict[str, Any]], header: dict[str, Any]) -> str:
         lines.append(
             f"| {r['setting']} | {r['trial']} | {r['ticks']['live']} | {len(r['events']['live'])} "
             f"| {yes[ident['events']]} | {yes[ident['truth']]} | {yes[ident['verdicts']]} "
-            f"| {yes[ident['indicators']]} | {r['wall_s']['live']:.1f} |"
+            f"| {yes[ident['indicators']]} ({r['indicators']['received']}) | {r['wall_s']['live']:.1f} |"
         )
     differing = [r for r in rows if r["first_difference"]]
     if differing:

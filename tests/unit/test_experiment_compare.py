@@ -75,7 +75,12 @@ def test_outputs_and_the_messages_made_of_them_are_one_judgement() -> None:
     assert np.array_equal(theirs.indicators, mine.indicators)
     row = compare.compare(mine, theirs, RESULT, RESULT)
     assert all(row["identical"].values()) and row["first_difference"] is None
-    assert row["indicators"] == {"received": 4, "differing_ticks": 0, "max_abs_f_c_raw_diff_n": 0.0}
+    assert row["indicators"] == {
+        "received": 4,
+        "missing": 0,
+        "differing_ticks": 0,
+        "max_abs_f_c_raw_diff_n": 0.0,
+    }
 
 
 def test_one_event_a_tick_late_is_a_difference_that_names_the_event() -> None:
@@ -89,13 +94,23 @@ def test_one_event_a_tick_late_is_a_difference_that_names_the_event() -> None:
     assert row["first_difference"] == "event 4: in-process ('cci', 0, 4), live ('cci', 0, 5)"
 
 
-def test_a_missing_tick_of_indicators_is_a_difference_but_not_of_the_events() -> None:
+def test_a_tick_whose_indicators_never_came_is_counted_missing_not_compared() -> None:
     mine = compare.of_outputs(OUTPUTS)
     events, indicators = messages_of(OUTPUTS)
     theirs = compare.of_messages(events, indicators[:2] + indicators[3:], STAMPS, len(OUTPUTS))
     row = compare.compare(mine, theirs, RESULT, RESULT)
+    assert row["identical"]["events"] and row["identical"]["indicators"]
+    assert row["indicators"]["received"] == 3 and row["indicators"]["missing"] == 1
+
+
+def test_one_indicator_one_bit_off_is_a_difference() -> None:
+    mine = compare.of_outputs(OUTPUTS)
+    off = list(OUTPUTS)
+    off[2] = off[2]._replace(rho_c=float(np.nextafter(off[2].rho_c, 1.0)))
+    events, indicators = messages_of(off)
+    row = compare.compare(mine, compare.of_messages(events, indicators, STAMPS, len(off)), RESULT, RESULT)
     assert row["identical"]["events"] and not row["identical"]["indicators"]
-    assert row["indicators"]["received"] == 3 and row["indicators"]["differing_ticks"] == 1
+    assert row["indicators"]["differing_ticks"] == 1
 
 
 def test_what_comes_after_the_trial_is_left_out_and_an_unknown_stamp_within_it_is_refused() -> None:
