@@ -6,7 +6,12 @@ runs the real processes (``clipfix-launch``) with and without estimation over
 several seeds, and a δz sweep for both. Everything lands under ``--out``:
 per-trial records, a CSV, a Markdown table beside the paper's numbers and a
 PNG per table. Finished trials are kept: ``--resume`` runs only the missing
-ones. Exit codes: 0 done, 2 bad arguments, 4 a result could not be written.
+ones. ``table1|table2 --live`` runs each trial (``--cells`` picks table cells)
+in-process and again through a sim and an estimator process on zenoh
+(``services.experiment.live``), and reports whether the estimator process
+judged it identically. Exit codes: 0 done (with ``--live``: every trial
+identical), 2 bad arguments, 3 a live trial differed or failed, 4 a result
+could not be written.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import json
 import os
 import sys
 import tempfile
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, fields, replace
 from pathlib import Path
@@ -42,6 +48,7 @@ from services.experiment.trials import (
 )
 from sim.scene import SensorModel, load_scene
 
+EXIT_LIVE_DIFFERS = 3
 FIG5_SETTING = Setting("I", "exp", "P2", "C1", "M", "P2", "exp")  # the paper's Fig. 5: an exponential push
 TABLE3_DZ_MM = (-10.0, -5.0, 0.0, 5.0, 10.0)
 LAUNCH_TIMEOUT_S = 1500.0
@@ -192,6 +199,89 @@ def cmd_fig5(args: argparse.Namespace) -> None:
         )
         print(f"{d}: {ev or 'no event'}")
     print(f"truth: {json.dumps(result['truth'])}; figure: {out / 'fig5.png'}")
+
+
+def chosen_settings(table: str, profile: str | None, cells: list[str] | None) -> list[Setting]:
+    """The table's settings, or those of them ``cells`` names (setting keys, e.g. ``I-linear-P1``).
+
+    Raises:
+        ConfigError: a name is not a setting of the table.
+    """
+    settings = table_settings(table, profile)
+    if not cells:
+        return settings
+    keys = [s.key for s in settings]
+    for c in cells:
+        if c not in keys:
+            raise ConfigError("--cells", c, f"must be a cell of table {table}: {', '.join(keys)}")
+    return [s for s in settings if s.key in cells]
+
+
+def cmd_live(args: argparse.Namespace, table: str) -> bool:
+    """Every trial of the chosen cells in-process and live; True when every one is identical."""
+    from services.experiment import compare, live
+
+    p = protocol_of(args)
+    live.check_protocol(p)
+    settings = chosen_settings(table, args.profile, args.cells)
+    out = Path(args.out)
+    root = out / "live" / "trials"
+    pid = protocol_id(p, args.seed)
+    rows: dict[tuple[str, int], dict[str, Any]] = {}
+    jobs = []
+    for s in settings:
+        for k in range(args.trials):
+            kept = _load_json(root / s.key / f"{k:03d}.json") if args.resume else None
+            if kept is not None and kept.get("protocol_id") == pid:
+                rows[(s.key, k)] = kept
+            else:
+                jobs.append((s, k, args.seed, p))
+    # A live trial's sim, estimator and commander take turns on the clock, so trials side by side
+    # fill the CPUs: on 2 cores, two trials took 27 s with 2 workers, 34 s one after the other.
+    workers = args.workers or os.cpu_count() or 1
+    t0 = time.perf_counter()
+    bar = _progress(len(rows) + len(jobs), len(rows), f"table {table} live")
+    try:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent) as pool:
+            pending = {pool.submit(live.run_compared, j) for j in jobs}
+            while pending:
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    row = fut.result()
+                    write_json(root / row["setting"] / f"{row['trial']:03d}.json", row)
+                    rows[(row["setting"], row["trial"])] = row
+                    bar.set_postfix(
+                        {"identical": f"{sum(r['identical']['events'] for r in rows.values())}/{len(rows)}"},
+                        refresh=False,
+                    )
+                    bar.update(1)
+    finally:
+        bar.close()
+    ordered = [rows[(s.key, k)] for s in settings for k in range(args.trials)]
+    name = {"I": "table1", "II": "table2"}[table]
+    header = _header(args, p, name)
+    header["processes"] = (
+        "per trial one clipfix-sim (--clock lockstep --follow commander --truth-hz 1000) and one "
+        "clipfix-estimator, on loopback zenoh; the commander in this process"
+    )
+    header["workers"] = workers
+    header["wall time of this run"] = f"{time.perf_counter() - t0:.0f} s for {len(jobs)} trials run"
+    md = compare.to_markdown(ordered, header)
+    write_text(out / f"{name}_live.md", md)
+    summary = {
+        "trials": len(ordered),
+        **{f"identical_{k}": sum(r["identical"][k] for r in ordered) for k in compare.VERDICTS},
+    }
+    write_json(out / f"{name}_live.json", {"header": header, "summary": summary, "trials": ordered})
+    print(md)
+    return summary["identical_events"] == len(ordered) and all("error" not in r for r in ordered)
+
+
+def _load_json(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def detect(trials: int, workers: int | None = None) -> dict[str, Any]:
@@ -373,6 +463,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--dz-mm", type=float, action="append", default=None, help="Table III sweep dz, repeatable"
     )
     p.add_argument("--no-sweep", action="store_true", help="Table III without the dz sweep")
+    p.add_argument(
+        "--live",
+        action="store_true",
+        help="table1/table2: run each trial also through a sim and an estimator process on zenoh "
+        "(lock-step clock) and report whether the process judged it identically",
+    )
+    p.add_argument(
+        "--cells",
+        action="append",
+        default=None,
+        metavar="KEY",
+        help="with --live: only this table cell, e.g. I-linear-P1 (repeatable; default: every cell)",
+    )
     return p
 
 
@@ -383,7 +486,16 @@ def main(argv: list[str] | None = None) -> int:
             "clipfix-experiment: --trials, --workers and --table3-seeds must be at least 1", file=sys.stderr
         )
         return 2
+    if (args.live or args.cells) and args.what not in ("table1", "table2"):
+        print("clipfix-experiment: --live and --cells run table1 or table2", file=sys.stderr)
+        return 2
+    if args.cells and not args.live:
+        print("clipfix-experiment: --cells picks the cells of a --live run", file=sys.stderr)
+        return 2
     try:
+        if args.live:
+            identical = cmd_live(args, {"table1": "I", "table2": "II"}[args.what])
+            return 0 if identical else EXIT_LIVE_DIFFERS
         if args.what in ("table1", "all"):
             cmd_table(args, "I")
         if args.what in ("table2", "all"):
