@@ -68,7 +68,7 @@ def truth(tick: int) -> ClipTruth:
     f = np.array([False])
     return ClipTruth(
         stamp_ns=tick * 1_000_000, seq=tick, clips=("P1",), touching_opening=f, touching_base=f,
-        in_pocket=f, at_rear_wall=f, force_n=np.zeros(1),
+        in_pocket=f, at_rear_wall=f, force_n=np.zeros(1), resist_y_n=np.zeros(1),
     )  # fmt: skip
 
 
