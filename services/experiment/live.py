@@ -174,7 +174,7 @@ class BusCommander:
                 raise LiveError(f"the first tick ran under mp_id {sorted(mp_ids)}, not the first MP's")
             stamp = states[ARMS[0]].stamp_ns
             self.tick_of_stamp[stamp] = n
-            self._record(n, script.phase, states, truth)
+            self._record(script.phase, states, truth)
             ci = truth.clips.index(self.fixture)
             seen = Seen(
                 {a: s.O_T_EE[12:15] for a, s in states.items()},  # column-major: the translation
@@ -256,7 +256,7 @@ class BusCommander:
                 truth = m
         return states, truth
 
-    def _record(self, n: int, phase: int, states: dict[str, ArmState], truth: ClipTruth) -> None:
+    def _record(self, phase: int, states: dict[str, ArmState], truth: ClipTruth) -> None:
         ci = truth.clips.index(self.fixture)
         hands = [object_coords(self.frame, s.O_T_EE[12:15]) for s in states.values()]
         self.rows.append(
