@@ -61,9 +61,19 @@ class EstimatorNode:
         bus: an open bus.
         keys: the cell's keys.
         config: the core's parameters.
+        rt_priority: SCHED_FIFO priority of the thread that processes ticks, 0 for none.
+        lockstep: the sim runs on the lock-step clock: indicators are never dropped.
     """
 
-    def __init__(self, bus: ZenohBus, keys: Keys, config: EstimatorConfig, *, rt_priority: int = 0) -> None:
+    def __init__(
+        self,
+        bus: ZenohBus,
+        keys: Keys,
+        config: EstimatorConfig,
+        *,
+        rt_priority: int = 0,
+        lockstep: bool = False,
+    ) -> None:
         self.bus = bus
         self.rt_priority = rt_priority
         self._rt_threads: set[int] = set()
@@ -77,7 +87,10 @@ class EstimatorNode:
         self.last_stamp_ns = 0
         self._status_seq = 0
         self._event_seq = 0
-        self._pub_ind = bus.publisher(keys.estimator_indicators(), express=True)
+        # A latest-value topic, droppable under congestion; on the sim's lock-step
+        # clock every tick waits for its indicators, and one dropped cost the tick
+        # the sim's patience (1 s) and the run its determinism: delivered reliably.
+        self._pub_ind = bus.publisher(keys.estimator_indicators(), express=True, drop=not lockstep)
         # Express: the sim's reflexes and the supervisor switch MPs on these. By
         # DETECTORS index, a key each: the sim subscribes only to the detector its
         # reflexes wait on, and decodes nothing else between an event and its switch.
@@ -268,6 +281,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="scheduler slice to ask Linux for, for its threads and the bus's [us], 0 for the "
         f"kernel's default (default {SHORT_SLICE_US}: a woken thread runs at once)",
     )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="the sim runs on the lock-step clock: never drop indicators, every tick waits for them",
+    )
     add_cpu_latency(p)
     add_log_level(p)
     add_bus_arguments(p)
@@ -289,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
     logger.info("config %s", config)
     logger.info("bus %s, cell %s", bus_config, args.cell)
     with Shutdown() as shutdown, cpu_latency, ZenohBus(bus_config) as bus:
-        node = EstimatorNode(bus, keys, config, rt_priority=args.rt_priority)
+        node = EstimatorNode(bus, keys, config, rt_priority=args.rt_priority, lockstep=args.lockstep)
         freeze_gc()
         bus.declare_alive(keys.alive(ROLE, ROLE))
         try:

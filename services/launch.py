@@ -247,7 +247,7 @@ class Launcher:
         argv = {"sim": python_module("services.sim_server", *sim)}
         if not a.no_estimation:
             argv["estimator"] = python_module(
-                "services.estimator", "--connect", self.endpoint, *self._common()
+                "services.estimator", "--connect", self.endpoint, *self._common(), *self._lockstep()
             )
         vision = ["--connect", self.endpoint, *self._common(), "--seed", str(a.seed)]
         argv["vision"] = python_module("services.vision", *vision, *self._lockstep())

@@ -353,7 +353,8 @@ def run_live(plan: TrialPlan, workdir: Path) -> LiveRun:
             try:
                 commander.send_first(children)
                 est_argv = python_module(
-                    "services.estimator", "--connect", endpoint, "--cell", keys.cell, "--log-level", "warning"
+                    "services.estimator",
+                    *("--connect", endpoint, "--cell", keys.cell, "--log-level", "warning", "--lockstep"),
                 )
                 children.append(spawn("estimator", est_argv, echo=None))
                 commander.start_judging(children)

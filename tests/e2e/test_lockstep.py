@@ -42,7 +42,9 @@ def test_a_lockstep_sim_gets_indicators_of_every_tick_from_the_estimator_process
     bus.subscribe(cell.keys.sim_status(), on_status, expect=SimStatus)
     est = spawn(
         "estimator",
-        python_module("services.estimator", "--connect", cell.endpoint, "--cell", cell.keys.cell),
+        python_module(
+            "services.estimator", "--connect", cell.endpoint, "--cell", cell.keys.cell, "--lockstep"
+        ),
         echo=None,
     )
     try:
@@ -100,7 +102,7 @@ def test_a_followers_commands_sent_while_it_holds_a_tick_are_in_force_from_the_n
     bus.declare_alive(keys.alive("commander", ROLE))
     est = spawn(
         "estimator",
-        python_module("services.estimator", "--connect", cell.endpoint, "--cell", keys.cell),
+        python_module("services.estimator", "--connect", cell.endpoint, "--cell", keys.cell, "--lockstep"),
         echo=None,
     )
     clock = ClockFollower(bus, keys, ROLE)  # the sim's first tick waits for this token

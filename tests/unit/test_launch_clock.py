@@ -35,7 +35,8 @@ def test_fast_puts_the_sim_on_the_lockstep_clock_with_the_supervisor_and_vision_
     assert [sim[i + 1] for i, a in enumerate(sim) if a == "--follow"] == ["supervisor", "vision"]
     assert "--no-estimator" not in sim
     assert "--lockstep" in argv["vision"] and "--lockstep" in argv["supervisor"]
-    assert "--lockstep" not in argv["estimator"]
+    # Every tick waits for the estimator's indicators: it must never drop one.
+    assert "--lockstep" in argv["estimator"]
 
 
 def test_without_estimation_the_lockstep_sim_waits_for_no_estimator() -> None:
