@@ -2,8 +2,9 @@
 
 Tables I and II and Fig. 5 run scripted overforce insertions in-process, in
 parallel over the CPUs, and judge every detector on the same samples. Table III
-runs the real processes (``clipfix-launch``) with and without estimation over
-several seeds, and a δz sweep for both. Everything lands under ``--out``:
+runs the real processes (``clipfix-launch --fast``: the lock-step clock, the
+same result on any machine) with and without estimation over several seeds,
+and a δz sweep for both. Everything lands under ``--out``:
 per-trial records, a CSV, a Markdown table beside the paper's numbers and a
 PNG per table. Finished trials are kept: ``--resume`` runs only the missing
 ones. ``table1|table2 --live`` runs each trial (``--cells`` picks table cells)
@@ -345,7 +346,8 @@ def cmd_table3(args: argparse.Namespace) -> None:
                 path = out / f"{name}.json"
                 kept = json.loads(path.read_text()) if args.resume and path.exists() else None
                 if kept is None:
-                    extra = ["--no-estimation"] if mode == "without" else []
+                    # The lock-step clock: a launch's result depends on its seed alone.
+                    extra = ["--fast", *(["--no-estimation"] if mode == "without" else [])]
                     if dz is not None:
                         scene = Path(tmp) / f"dz{dz:+.0f}.toml"
                         scene.write_text(scene_with_dz(dz / 1e3))
