@@ -24,6 +24,9 @@ import sys
 from common.errors import ConfigError
 
 EXIT_BAD_INPUT = 2  # a wrong option value or a missing file: nothing was started
+# A result (or recording) could not be written: disk full, no permission, an I/O
+# error (common.files.WriteFailed). The same code in every CLI that writes one.
+EXIT_WRITE_FAILED = 4
 LOG_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
 
 

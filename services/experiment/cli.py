@@ -30,12 +30,14 @@ from dataclasses import asdict, fields, replace
 from pathlib import Path
 from typing import Any
 
+from common.cli import EXIT_WRITE_FAILED
 from common.errors import ConfigError
+from common.files import WriteFailed, write_json, write_text
 from services.core.estimator import DETECTORS, EstimatorConfig
 from services.core.scoring import describe
 from services.experiment import report
 from services.experiment.figure import plot_fig5
-from services.experiment.store import EXIT_WRITE_FAILED, TrialStore, WriteFailed, write_json, write_text
+from services.experiment.store import TrialStore
 from services.experiment.trials import (
     COLUMNS,
     PROFILES,
