@@ -13,8 +13,10 @@ works.
     clipfix-launch --fast --json | jq .     # lock-step clock (same seed, same result), JSON result
 
 Exit codes: 0 every fixture fixed; 1 a fixture failed; 2 bad arguments; 3 a
-process died before the route ended; 4 timed out (``--timeout-s``); 130
-interrupted (SIGINT or SIGTERM). In every case no child process is left behind.
+process died before the route ended; 4 timed out (``--timeout-s``); 5 the
+supervisor ran the route but could not write its result file (disk full in
+the temporary folder); 130 interrupted (SIGINT or SIGTERM). In every case no
+child process is left behind.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from common.bus import BusConfig, Shutdown, ZenohBus
-from common.cli import LOG_LEVELS
+from common.cli import EXIT_BAD_INPUT, EXIT_WRITE_FAILED, LOG_LEVELS
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import SupervisorStatus
@@ -58,6 +60,8 @@ EXIT_FIXTURE_FAILED = 1
 EXIT_BAD_ARGS = 2
 EXIT_CHILD_DIED = 3
 EXIT_TIMEOUT = 4
+# Not common.cli.EXIT_WRITE_FAILED (4): this launcher's 4 was its time-out first.
+EXIT_RESULT_UNWRITTEN = 5
 EXIT_INTERRUPTED = 130
 
 POLL_S = 0.05  # how often the main loop checks the children and the signals [s]
@@ -360,26 +364,7 @@ class Launcher:
         return self._read_result(sup)
 
     def _read_result(self, sup: Child) -> Ending:
-        code = sup.returncode
-        try:
-            result = json.loads(self.result_path.read_text())
-            if not isinstance(result, dict):
-                raise ValueError("not a JSON object")
-        except (OSError, ValueError) as exc:
-            if code == EXIT_BAD_ARGS:
-                return Ending(EXIT_BAD_ARGS, "the supervisor refused its arguments", culprit=sup.name)
-            return Ending(
-                EXIT_CHILD_DIED,
-                f"the supervisor (pid {sup.pid}) {describe_exit(code)} without a result ({exc})",
-                culprit=sup.name,
-            )
-        fixed = fixtures_fixed(result)
-        if fixed != (code == 0):
-            logger.warning("the supervisor %s but its result says success=%s", describe_exit(code), fixed)
-        ok = fixed and code == 0
-        return Ending(
-            EXIT_OK if ok else EXIT_FIXTURE_FAILED, "" if ok else "not every fixture was fixed", result
-        )
+        return read_result(self.result_path, sup.returncode, sup.pid, sup.name)
 
     def stop(self) -> dict[str, int]:
         """Stop every child (SIGTERM, wait, SIGKILL) and whatever is left in their process groups."""
@@ -397,6 +382,39 @@ class Launcher:
             finally:
                 for s, handler in previous.items():
                     signal.signal(s, handler)
+
+
+def read_result(path: Path, code: int | None, pid: int, name: str = "supervisor") -> Ending:
+    """How the run ended, from the supervisor's exit ``code`` and the result file it wrote at ``path``.
+
+    Its exit code says why a result is missing: EXIT_BAD_INPUT (2) it refused its
+    arguments, EXIT_WRITE_FAILED (4) it ran the route but could not write the file
+    (its last lines, shown as the culprit's, give the reason).
+    """
+    if code == EXIT_WRITE_FAILED:
+        return Ending(
+            EXIT_RESULT_UNWRITTEN,
+            f"the {name} (pid {pid}) ran the route but could not write its result file {path} "
+            f"(exit {code}: disk full or not writable)",
+            culprit=name,
+        )
+    try:
+        result = json.loads(path.read_text())
+        if not isinstance(result, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError) as exc:
+        if code == EXIT_BAD_INPUT:
+            return Ending(EXIT_BAD_ARGS, f"the {name} refused its arguments", culprit=name)
+        return Ending(
+            EXIT_CHILD_DIED,
+            f"the {name} (pid {pid}) {describe_exit(code)} without a result ({exc})",
+            culprit=name,
+        )
+    fixed = fixtures_fixed(result)
+    if fixed != (code == 0):
+        logger.warning("the %s %s but its result says success=%s", name, describe_exit(code), fixed)
+    ok = fixed and code == 0
+    return Ending(EXIT_OK if ok else EXIT_FIXTURE_FAILED, "" if ok else "not every fixture was fixed", result)
 
 
 # --------------------------------------------------------------------------- report

@@ -31,6 +31,12 @@ acks the tick in hand and takes the next, so a run depends on its seed alone.
     clipfix-supervisor run --fixture P2 --connect ...               # one fixture
     clipfix-supervisor status --connect ...                         # where it is
     clipfix-supervisor abort --connect ...                          # stop, forces off
+
+Exit codes of ``run``: 0 every fixture fixed; 1 a fixture failed, the run was
+aborted or the cell was not up; 2 bad arguments; 4 the ``--result-file`` could
+not be written (disk full, no permission: the result is still printed on
+stdout). The result file is written whole (a temporary file, renamed), so a
+reader never sees part of one.
 """
 
 from __future__ import annotations
@@ -49,9 +55,10 @@ from pathlib import Path
 import numpy as np
 
 from common.bus import Bus, BusConfig, Inbox, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import add_log_level, refuse, run_in_background, start_logging
+from common.cli import EXIT_WRITE_FAILED, add_log_level, refuse, run_in_background, start_logging
 from common.clock import CLOCK_TOKEN_ROLE
 from common.errors import ClipFixError
+from common.files import WriteFailed, write_text
 from common.frames import insertion_axis, quat_to_mat
 from common.keys import Keys
 from common.messages import (
@@ -1125,7 +1132,12 @@ def format_table(result: dict) -> str:
 
 # ------------------------------------------------------------------------ CLI
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="clipfix-supervisor", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        prog="clipfix-supervisor",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n")[-1],
+    )
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run the scene's route (or one fixture) against a running cell")
     r.add_argument("--fixture", default=None, help="only this fixture (the cable must start there)")
@@ -1140,7 +1152,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="follow the sim's lock-step clock (clipfix-sim --clock lockstep --follow supervisor): "
         "the cell moves only while this process waits, so a run depends on its seed alone",
     )
-    r.add_argument("--result-file", default=None, help="also write the result JSON here")
+    r.add_argument(
+        "--result-file",
+        default=None,
+        help=f"also write the result JSON here, whole (exit {EXIT_WRITE_FAILED} if it cannot be written)",
+    )
     for name, helptext in (
         ("status", "print the running supervisor's status"),
         ("abort", "stop it, forces off"),
@@ -1248,16 +1264,25 @@ def main(argv: list[str] | None = None) -> int:
         route=route,
     )
     text = json.dumps(out, indent=2)
-    if args.result_file:
-        try:
-            Path(args.result_file).write_text(text + "\n")
-        except OSError as exc:
-            print(
-                f"clipfix-supervisor: cannot write --result-file {args.result_file}: {exc}", file=sys.stderr
-            )
-            return 2
+    saved = save_result(args.result_file, text) if args.result_file else 0
     print(text if args.json else format_table(out))
+    if saved:
+        return saved
     return 0 if out["success"] else 1
+
+
+def save_result(path: str, text: str) -> int:
+    """Write the result JSON ``text`` to ``path`` whole; 0, or EXIT_WRITE_FAILED with why on stderr.
+
+    A temporary file beside ``path`` is renamed over it (``common.files``): a
+    reader such as clipfix-launch finds a whole result or none.
+    """
+    try:
+        write_text(Path(path), text + "\n")
+    except WriteFailed as exc:
+        print(f"clipfix-supervisor: the route ran but its --result-file failed: {exc}", file=sys.stderr)
+        return EXIT_WRITE_FAILED
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,49 @@
+"""services.launch.read_result: what the launcher says from the supervisor's exit code and result file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from common.cli import EXIT_BAD_INPUT, EXIT_WRITE_FAILED
+from services.launch import (
+    EXIT_BAD_ARGS,
+    EXIT_CHILD_DIED,
+    EXIT_FIXTURE_FAILED,
+    EXIT_OK,
+    EXIT_RESULT_UNWRITTEN,
+    read_result,
+)
+
+PID = 4242
+FIXED = {"success": True, "fixtures": [{"fixture": "P4", "outcome": "success"}]}
+
+
+def test_a_supervisor_that_could_not_write_its_result_is_reported_as_such_not_as_refused(
+    tmp_path: Path,
+) -> None:
+    ending = read_result(tmp_path / "result.json", EXIT_WRITE_FAILED, PID)
+    assert ending.code == EXIT_RESULT_UNWRITTEN
+    assert "could not write its result file" in ending.error and str(tmp_path) in ending.error
+    assert "refused" not in ending.error
+    assert ending.culprit == "supervisor"  # its last lines say why (the OSError)
+
+
+def test_a_supervisor_that_refused_its_arguments_is_reported_as_bad_arguments(tmp_path: Path) -> None:
+    ending = read_result(tmp_path / "result.json", EXIT_BAD_INPUT, PID)
+    assert (ending.code, ending.error) == (EXIT_BAD_ARGS, "the supervisor refused its arguments")
+
+
+def test_a_supervisor_killed_without_a_result_is_a_dead_child(tmp_path: Path) -> None:
+    ending = read_result(tmp_path / "result.json", -9, PID)
+    assert ending.code == EXIT_CHILD_DIED
+    assert f"(pid {PID}) was killed by SIGKILL without a result" in ending.error
+
+
+def test_a_result_file_decides_between_fixed_and_failed(tmp_path: Path) -> None:
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps(FIXED))
+    assert read_result(path, 0, PID).code == EXIT_OK
+    path.write_text(json.dumps({**FIXED, "success": False}))
+    failed = read_result(path, 1, PID)
+    assert failed.code == EXIT_FIXTURE_FAILED and failed.result is not None
