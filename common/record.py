@@ -16,8 +16,8 @@ Layout (format 1)::
   other framing: records are packed back to back with ``msgpack.Packer`` and
   read with a streaming ``msgpack.Unpacker``, so reading takes constant memory
   whatever the length of the run.
-- A recording cut short (a crash, a full disk) ends in a partial record. The
-  reader logs it, counts its bytes in ``RecordReader.truncated_bytes`` and stops
+- A recording cut short (a crash, a SIGKILL mid-write, a full disk) ends in a
+  partial record. The reader logs it, counts its bytes in ``RecordReader.truncated_bytes`` and stops
   there: every record before it is good. A corrupted length prefix that points
   past the end of the file looks the same and is reported the same way.
 - Anything else that is not a record -- bytes that are not msgpack, an object
@@ -27,6 +27,8 @@ Layout (format 1)::
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import logging
 import math
 import os
@@ -40,13 +42,13 @@ from typing import IO, Any, NamedTuple, Self
 import msgpack
 
 from common.errors import ConfigError, RecordError
+from common.files import WriteFailed
 from common.keys import Keys
 
 logger = logging.getLogger(__name__)
 
 MAGIC = b"CFXREC1\n"
 FORMAT = 1
-FLUSH_EVERY = 1000  # records between flushes of a writer: what a crash may lose at most
 _BUFFER_BYTES = 1 << 20  # file buffer of a writer [bytes]
 _READ_BYTES = 1 << 16  # bytes an Unpacker reads at a time
 # Exceptions msgpack raises for bytes that are not msgpack (FormatError, StackError
@@ -74,18 +76,23 @@ class RecordHeader:
 
 
 class RecordWriter:
-    """Writes a recording; use as a context manager so the file is flushed and closed.
+    """Writes a recording; use as a context manager so the file is synced and closed.
+
+    Records are buffered in this process until :meth:`sync` (or :meth:`close`)
+    hands them to the OS and waits until they are on disk: what a crash loses is
+    what was written since the last sync. The caller decides how often
+    (``services.recorder`` syncs every 0.5 s).
 
     Args:
         path: the file to create.
         cell: the cell being recorded (one key segment).
         note: free text stored in the header.
-        flush_every: records between flushes to the OS (a crash loses at most these).
         overwrite: replace an existing file (default: refuse).
 
     Raises:
         RecordError: the file cannot be created (exists, no such directory, ...).
-        ConfigError: ``cell`` is not one key segment, or ``flush_every`` < 1.
+        WriteFailed: its header cannot be written (disk full, an I/O error).
+        ConfigError: ``cell`` is not one key segment.
     """
 
     def __init__(
@@ -94,18 +101,13 @@ class RecordWriter:
         cell: str,
         note: str = "",
         *,
-        flush_every: int = FLUSH_EVERY,
         overwrite: bool = False,
     ) -> None:
         Keys(cell)  # checks the cell name
         if type(note) is not str:
             raise ConfigError("note", note, "must be a str")
-        if type(flush_every) is not int or flush_every < 1:
-            raise ConfigError("flush_every", flush_every, "must be an int >= 1")
         self.path = Path(path)
-        self.flush_every = flush_every
         self.records = 0
-        self._unflushed = 0
         self._packer = msgpack.Packer(use_bin_type=True)
         try:
             self._file: IO[bytes] | None = open(  # noqa: SIM115  # closed by close()
@@ -116,18 +118,18 @@ class RecordWriter:
         except OSError as exc:
             raise RecordError(self.path, f"cannot create it ({exc.strerror or exc})") from None
         self.header = RecordHeader(FORMAT, cell, time.time(), note)
-        self._file.write(MAGIC)
-        self._file.write(
-            self._packer.pack(
-                {
-                    "format": self.header.format,
-                    "cell": self.header.cell,
-                    "created_unix_s": self.header.created_unix_s,
-                    "note": self.header.note,
-                }
-            )
-        )
-        self._file.flush()
+        header = {
+            "format": self.header.format,
+            "cell": self.header.cell,
+            "created_unix_s": self.header.created_unix_s,
+            "note": self.header.note,
+        }
+        try:
+            self._file.write(MAGIC + self._packer.pack(header))
+            self.sync()
+        except WriteFailed:
+            self._abandon()
+            raise
 
     def write(self, key: str, payload: bytes, recv_ns: int | None = None) -> None:
         """Append one sample.
@@ -140,6 +142,7 @@ class RecordWriter:
         Raises:
             RecordError: the writer is closed.
             TypeError: a value of the wrong type (the file is left unchanged).
+            WriteFailed: the OS refused the bytes (disk full, an I/O error).
         """
         if self._file is None:
             raise RecordError(self.path, "writer is closed")
@@ -150,23 +153,48 @@ class RecordWriter:
                 "write(key: str, payload: bytes, recv_ns: int), got "
                 f"({type(key).__name__}, {type(payload).__name__}, {type(recv_ns).__name__})"
             )
-        self._file.write(self._packer.pack([recv_ns, key, payload]))
+        try:
+            self._file.write(self._packer.pack([recv_ns, key, payload]))
+        except OSError as exc:
+            raise WriteFailed(f"cannot write {self.path}: {exc}") from exc
         self.records += 1
-        self._unflushed += 1
-        if self._unflushed >= self.flush_every:
-            self.flush()
 
-    def flush(self) -> None:
-        """Hand everything written so far to the OS."""
-        if self._file is not None:
+    def sync(self) -> None:
+        """Hand everything written so far to the OS and wait until it is on disk (fsync).
+
+        A file that cannot be synced (a pipe, ``/dev/null``) is only flushed.
+
+        Raises:
+            WriteFailed: the OS refused the bytes (disk full, an I/O error).
+        """
+        if self._file is None:
+            return
+        try:
             self._file.flush()
-            self._unflushed = 0
+            os.fsync(self._file.fileno())
+        except OSError as exc:
+            if exc.errno != errno.EINVAL:  # EINVAL: not a file that can be synced
+                raise WriteFailed(f"cannot write {self.path}: {exc}") from exc
 
     def close(self) -> None:
-        """Flush and close; idempotent."""
+        """Sync and close; idempotent. The file is closed even if the sync fails.
+
+        Raises:
+            WriteFailed: the last records could not be written.
+        """
+        if self._file is None:
+            return
+        try:
+            self.sync()
+        finally:
+            self._abandon()
+
+    def _abandon(self) -> None:
+        """Close the file without writing what is still buffered (it could not be written)."""
         f, self._file = self._file, None
         if f is not None:
-            f.close()
+            with contextlib.suppress(OSError):  # the flush failed again: the caller has the first error
+                f.close()
 
     def __enter__(self) -> Self:
         return self

@@ -4,9 +4,17 @@ It subscribes raw to ``clipfix/<cell>/**`` and writes each sample with its time
 of receipt in the format of ``common.record``. The zenoh callback only appends
 to a bounded in-memory queue; the main thread writes the queue out every
 50 ms, so a slow disk never holds up the bus. If the queue is full the sample is
-dropped and counted; the counts per key are logged at exit.
+dropped and counted; the counts per key are logged at exit. The file is synced
+to disk (flush, fsync) so that every sample is on disk within 0.5 s of its
+receipt, and at exit: a crash, even a SIGKILL or a power cut, loses at most
+the last 0.5 s, and the file reads back (a record cut mid-write is reported
+and ignored by ``common.record.RecordReader``).
 
     clipfix-recorder --cell cell0 --out run.cfxrec --connect tcp/127.0.0.1:7447
+
+Exit codes: 0 stopped by SIGINT or SIGTERM, everything written; 2 bad
+arguments, or ``--out`` cannot be created (exists, no such folder); 4 writing
+failed (disk full, an I/O error): the file holds what was synced before.
 """
 
 from __future__ import annotations
@@ -19,15 +27,17 @@ import threading
 import time
 
 from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import add_log_level, refuse, start_logging
+from common.cli import EXIT_WRITE_FAILED, add_log_level, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
+from common.files import WriteFailed
 from common.keys import Keys
-from common.record import FLUSH_EVERY, RecordWriter
+from common.record import RecordWriter
 
 logger = logging.getLogger("clipfix.recorder")
 
 ROLE = "recorder"
 DRAIN_PERIOD_S = 0.050  # how often the main thread writes the queue out [s]
+SYNC_PERIOD_S = 0.5  # longest time from a sample's receipt to its being on disk [s]: what a crash loses
 # Samples the queue holds before it drops: ~10 s of a cell at ~5000 samples/s
 # (two arms' state, ground truth, indicators), a few tens of MB.
 MAX_QUEUE = 50_000
@@ -39,13 +49,31 @@ class Recorder:
     Args:
         writer: an open record writer.
         max_queue: samples held between two :meth:`drain` calls before new ones are dropped.
+        sync_period_s: longest time from a sample's receipt to its sync to disk [s].
+        drain_period_s: how often the caller calls :meth:`drain` [s]; a drain syncs
+            when the next one would come too late for ``sync_period_s``.
     """
 
-    def __init__(self, writer: RecordWriter, max_queue: int = MAX_QUEUE) -> None:
+    def __init__(
+        self,
+        writer: RecordWriter,
+        max_queue: int = MAX_QUEUE,
+        *,
+        sync_period_s: float = SYNC_PERIOD_S,
+        drain_period_s: float = DRAIN_PERIOD_S,
+    ) -> None:
         if type(max_queue) is not int or max_queue < 1:
             raise ConfigError("max_queue", max_queue, "must be an int >= 1")
+        if not 0 < drain_period_s <= sync_period_s:
+            raise ConfigError(
+                "drain_period_s", drain_period_s, f"must be > 0 and <= sync_period_s ({sync_period_s})"
+            )
         self.writer = writer
         self.max_queue = max_queue
+        self.sync_period_s = sync_period_s
+        self.drain_period_s = drain_period_s
+        self.syncs = 0
+        self._synced_s: float | None = None  # the first drain syncs
         self.written: collections.Counter[str] = collections.Counter()
         self.dropped: collections.Counter[str] = collections.Counter()
         self.after_close = 0  # samples that arrived after close(), not part of the recording
@@ -66,14 +94,31 @@ class Recorder:
             else:
                 self._queue.append((recv_ns, key, payload))
 
-    def drain(self) -> int:
-        """Main thread: write every queued sample; returns how many."""
+    def drain(self, now_s: float | None = None) -> int:
+        """Main thread: write every queued sample, and sync the file if it is due; returns how many.
+
+        The sync is due when the next drain would come more than
+        ``sync_period_s`` after the last sync: a sample received since then is
+        on disk by the time this one ends or the next one does, within
+        ``sync_period_s`` of its receipt.
+
+        Args:
+            now_s: ``time.monotonic()`` [s]; default: now.
+
+        Raises:
+            WriteFailed: the file could not be written (disk full, an I/O error).
+        """
         with self._lock:
             batch, self._queue = self._queue, []
         write = self.writer.write
         for recv_ns, key, payload in batch:
             write(key, payload, recv_ns)
             self.written[key] += 1
+        now_s = time.monotonic() if now_s is None else now_s
+        if self._synced_s is None or now_s - self._synced_s + self.drain_period_s > self.sync_period_s:
+            self.writer.sync()
+            self.syncs += 1
+            self._synced_s = now_s
         return len(batch)
 
     def close(self) -> int:
@@ -102,7 +147,12 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="clipfix-recorder", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(
+        prog="clipfix-recorder",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n")[-1],
+    )
     p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
     p.add_argument("--out", required=True, metavar="FILE", help="record file to create")
     p.add_argument("--note", default="", help="free text stored in the file's header")
@@ -112,12 +162,6 @@ def build_parser() -> argparse.ArgumentParser:
         type=_positive_int,
         default=MAX_QUEUE,
         help=f"samples held for the writer before new ones are dropped (default {MAX_QUEUE})",
-    )
-    p.add_argument(
-        "--flush-every",
-        type=_positive_int,
-        default=FLUSH_EVERY,
-        help=f"records between flushes to the OS, what a crash may lose (default {FLUSH_EVERY})",
     )
     add_log_level(p)
     add_bus_arguments(p)
@@ -130,18 +174,19 @@ def main(argv: list[str] | None = None) -> int:
     try:
         keys = Keys(args.cell)
         bus_config = BusConfig.from_args(args)
-        writer = RecordWriter(
-            args.out, args.cell, args.note, flush_every=args.flush_every, overwrite=args.overwrite
-        )
+        writer = RecordWriter(args.out, args.cell, args.note, overwrite=args.overwrite)
     except ClipFixError as exc:
         return refuse("clipfix-recorder", exc)
+    except WriteFailed as exc:
+        print(f"clipfix-recorder: {exc}", file=sys.stderr)
+        return EXIT_WRITE_FAILED
     recorder = Recorder(writer, args.max_queue)
     logger.info(
-        "recording %s to %s (queue %d samples, flush every %d records)",
+        "recording %s to %s (queue %d samples, on disk within %g s)",
         keys.everything(),
         args.out,
         args.max_queue,
-        args.flush_every,
+        SYNC_PERIOD_S,
     )
     logger.info("bus %s", bus_config)
     t0 = time.monotonic()
@@ -155,10 +200,10 @@ def main(argv: list[str] | None = None) -> int:
             finally:
                 sub.undeclare()
                 recorder.close()
-    except OSError as exc:
-        logger.error("writing %s failed (%s); it holds what was written before", args.out, exc)
+    except WriteFailed as exc:
+        logger.error("%s; the file holds what was synced before (%d syncs)", exc, recorder.syncs)
         logger.info("%s", recorder.summary())
-        return 1
+        return EXIT_WRITE_FAILED
     logger.info("stopped after %.1f s, %s: %s", time.monotonic() - t0, args.out, recorder.summary())
     if recorder.dropped:
         logger.warning(

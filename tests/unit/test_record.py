@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import time
 import tracemalloc
 from pathlib import Path
@@ -12,6 +13,7 @@ import numpy as np
 import pytest
 
 from common.errors import ClipFixError, ConfigError, RecordError
+from common.files import WriteFailed
 from common.record import FORMAT, MAGIC, Record, RecordReader, RecordWriter
 
 SEED = 20241214
@@ -208,12 +210,10 @@ def test_the_writer_names_a_directory_that_does_not_exist(tmp_path: Path) -> Non
         RecordWriter(tmp_path / "no" / "r.cfxrec", CELL)
 
 
-@pytest.mark.parametrize(("cell", "flush_every"), [("a/b", 10), ("", 10), ("c", 0), ("c", 1.5)])
-def test_the_writer_rejects_a_bad_cell_or_flush_period(
-    tmp_path: Path, cell: str, flush_every: object
-) -> None:
+@pytest.mark.parametrize("cell", ["a/b", "", 3])
+def test_the_writer_rejects_a_bad_cell(tmp_path: Path, cell: object) -> None:
     with pytest.raises(ConfigError):
-        RecordWriter(tmp_path / "r.cfxrec", cell, flush_every=flush_every)  # type: ignore[arg-type]
+        RecordWriter(tmp_path / "r.cfxrec", cell)  # type: ignore[arg-type]
 
 
 def test_writing_a_wrong_type_raises_and_leaves_the_file_unchanged(tmp_path: Path) -> None:
@@ -233,15 +233,56 @@ def test_writing_after_close_is_a_record_error(tmp_path: Path) -> None:
         w.write("k", b"")
 
 
-def test_the_writer_hands_records_to_the_os_every_flush_every_records(tmp_path: Path) -> None:
+def test_the_writer_hands_records_to_the_os_at_each_sync_and_fsyncs_them(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     # What a reader (or a crash) sees of a file still being written.
     path = tmp_path / "r.cfxrec"
-    with RecordWriter(path, CELL, flush_every=10) as w:
+    synced: list[int] = []
+    fsync = os.fsync
+
+    def spy(fd: int) -> None:
+        synced.append(fd)
+        fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", spy)
+    with RecordWriter(path, CELL) as w:
+        assert len(synced) == 1  # the header
         for i in range(25):
             w.write("k", b"x" * 10, i)
-            on_disk = len(list(RecordReader(path)))
-            assert on_disk == (i + 1) // 10 * 10
-    assert len(list(RecordReader(path))) == 25
+        assert len(list(RecordReader(path))) == 0  # still in this process's buffer
+        w.sync()
+        assert len(list(RecordReader(path))) == 25 and len(synced) == 2
+        w.write("k", b"y", 25)
+    assert len(list(RecordReader(path))) == 26 and len(synced) == 3  # close() syncs
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs Linux's /dev/full (a disk always full)")
+def test_a_full_disk_is_a_write_failed_naming_the_file() -> None:
+    # /dev/full takes the open and refuses every byte with ENOSPC, like a full disk.
+    with pytest.raises(WriteFailed, match="cannot write /dev/full: .*No space left on device"):
+        RecordWriter("/dev/full", CELL, overwrite=True)
+
+
+def test_a_file_that_cannot_be_synced_is_flushed(tmp_path: Path) -> None:
+    # /dev/null (like a pipe) refuses fsync with EINVAL: the recording goes on.
+    with RecordWriter(os.devnull, CELL, overwrite=True) as w:
+        w.write("k", b"x", 1)
+        w.sync()
+
+
+@pytest.mark.parametrize("cut", range(1, 60))
+def test_a_record_cut_anywhere_reads_back_up_to_the_record_before_it(tmp_path: Path, cut: int) -> None:
+    # A SIGKILL in the middle of writing a record leaves any prefix of it.
+    records = [Record(i, "clipfix/cell0/arm/left/state", bytes(range(40))) for i in range(5)]
+    write(tmp_path / "r.cfxrec", records)
+    data = (tmp_path / "r.cfxrec").read_bytes()
+    last = len(msgpack.packb([4, records[-1].key, records[-1].payload], use_bin_type=True))
+    assert cut < last
+    (tmp_path / "cut.cfxrec").write_bytes(data[:-cut])
+    reader = RecordReader(tmp_path / "cut.cfxrec")
+    assert list(reader) == records[:-1]
+    assert reader.truncated_bytes == last - cut
 
 
 def test_reading_200k_records_holds_only_one_at_a_time(tmp_path: Path) -> None:
