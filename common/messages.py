@@ -3,11 +3,14 @@
 Wire format (schema version 1): one msgpack map
 ``{"v": 1, "kind": "<kind>", <field>: <value>, ...}`` holding every field of the
 kind and nothing else. Arrays travel as (nested) lists of floats, bool arrays as
-lists of bools, ``tuple[str, ...]`` as a list of str, scalars as themselves.
+lists of bools, ``tuple[str, ...]`` as a list of str, scalars as themselves. A
+field declared with a default (added to a kind after version 1, e.g.
+``ArmState.epoch``) may be absent: it then takes its default, so recordings made
+before it still decode.
 
 A message is checked once, when it is built (``ArmState(...)`` or ``decode``):
-types, shapes, finiteness, per-field choices/bounds and the kind's ``check()``
-hook. Arrays are stored as read-only float64 (or bool) copies, so a built message
+types, shapes, finiteness, per-field choices/bounds (``scalar(bounds=...)``,
+``array(..., limit=...)``) and the kind's ``check()`` hook. Arrays are stored as read-only float64 (or bool) copies, so a built message
 cannot change afterwards and ``encode`` can never send a NaN.
 
 Adding a kind is one dataclass::
@@ -55,6 +58,7 @@ _INT_MIN, _INT_MAX = -(2**63), 2**64 - 1  # what msgpack can carry
 class _ArraySpec:
     shape: tuple[int, ...]  # -1 marks a variable dimension
     dtype: type  # float or bool
+    limit: float | None = None  # inclusive bound on every element's magnitude
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
@@ -63,9 +67,15 @@ class _ScalarSpec:
     bounds: tuple[float, float] | None  # inclusive
 
 
-def array(*shape: int) -> Any:
-    """Declare a float64 array field, e.g. ``array(7)``, ``array(-1, 3)``; -1 = any length."""
-    return dataclasses.field(metadata={_SPEC: _ArraySpec(_check_shape(shape), float)})
+def array(*shape: int, limit: float | None = None) -> Any:
+    """Declare a float64 array field, e.g. ``array(7)``, ``array(-1, 3)``; -1 = any length.
+
+    ``limit``: every element's magnitude must be at most this (inclusive), for
+    the physical plausibility of a quantity (see ``scalar``).
+    """
+    if limit is not None and not limit > 0.0:
+        raise ValueError(f"array limit must be > 0, got {limit}")
+    return dataclasses.field(metadata={_SPEC: _ArraySpec(_check_shape(shape), float, limit)})
 
 
 def bool_array(*shape: int) -> Any:
@@ -73,12 +83,22 @@ def bool_array(*shape: int) -> Any:
     return dataclasses.field(metadata={_SPEC: _ArraySpec(_check_shape(shape), bool)})
 
 
-def scalar(*, choices: Collection[Any] | None = None, bounds: tuple[float, float] | None = None) -> Any:
+def scalar(
+    *,
+    choices: Collection[Any] | None = None,
+    bounds: tuple[float, float] | None = None,
+    default: Any = dataclasses.MISSING,
+) -> Any:
     """Declare a scalar field with a value check: ``choices`` (allowed values) or
-    inclusive ``bounds=(lo, hi)``. Only what the schema itself defines belongs
-    here; operating limits are the receiver's job."""
+    inclusive ``bounds=(lo, hi)``; with a ``default``, the field may be absent on
+    the wire (see the module docstring). Only what the schema itself defines belongs
+    here; operating limits are the receiver's job. What the schema defines
+    includes a quantity's physical plausibility: a bound far beyond anything a
+    robot or a cell can produce (e.g. 1e6 N on a Franka's wrench) says that the
+    number has no meaning, as a NaN does; how much force the cell may apply is
+    an operating limit, and not here."""
     spec = _ScalarSpec(None if choices is None else tuple(choices), bounds)
-    return dataclasses.field(metadata={_SPEC: spec})
+    return dataclasses.field(default=default, metadata={_SPEC: spec})
 
 
 def _check_shape(shape: tuple[int, ...]) -> tuple[int, ...]:
@@ -192,6 +212,7 @@ def _array_converter(spec: _ArraySpec) -> _Converter:
     dtype = np.dtype(np.float64) if is_float else np.dtype(np.bool_)
     kinds = "fiu" if is_float else "b"  # numpy kinds accepted as elements
     want = "numbers" if is_float else "bools"
+    limit = spec.limit
 
     def convert(value: Any) -> np.ndarray:
         if type(value) is list or type(value) is tuple:
@@ -221,6 +242,9 @@ def _array_converter(spec: _ArraySpec) -> _Converter:
         if not finite and not np.isfinite(a).all():
             where = tuple(int(i) for i in np.argwhere(~np.isfinite(a))[0])
             raise _Bad(f"non-finite value {a[where]} at index {where}")
+        if limit is not None and a.size and not float(np.abs(a).max()) <= limit:
+            where = tuple(int(i) for i in np.argwhere(np.abs(a) > limit)[0])
+            raise _Bad(f"magnitude must be <= {limit:g}, got {a[where]} at index {where}")
         a.setflags(write=False)
         return a
 
@@ -255,6 +279,8 @@ class Message:
     _NAMES: ClassVar[frozenset[str]]
     _FLAT: ClassVar[tuple[tuple[str, int], ...]]  # the fixed-length 1-D float arrays: (name, length)
     _FLAT_NAMES: ClassVar[frozenset[str]]  # their names
+    _FLAT_LIMIT: ClassVar[FloatArray | None]  # their elements' limits, joined (inf: none); None if none
+    _DEFAULTS: ClassVar[dict[str, Any]]  # the fields that may be absent on the wire, and their values
 
     stamp_ns: int  # every kind: source time [ns]
     seq: int  # every kind: per-sender sequence number
@@ -286,6 +312,8 @@ class Message:
         Raises:
             MessageError: a float field or array holds a non-finite value.
         """
+        if cls._DEFAULTS and len(fields) != len(cls._FIELDS):
+            fields = {**cls._DEFAULTS, **fields}
         msg = object.__new__(cls)
         total = 0.0
         wire: dict[str, Any] = {"v": SCHEMA_VERSION, "kind": cls.KIND}
@@ -382,6 +410,13 @@ def message(kind: str) -> Callable[[type[M]], type[M]]:
             and spec.shape[0] != -1
         )
         dc._FLAT_NAMES = frozenset(name for name, _ in dc._FLAT)
+        limit_of = {f.name: f.metadata[_SPEC].limit for f in fields if f.name in dc._FLAT_NAMES}
+        limits = [math.inf if limit_of[name] is None else limit_of[name] for name, n in dc._FLAT for _ in range(n)]
+        dc._FLAT_LIMIT = np.array(limits) if any(lim < math.inf for lim in limits) else None
+        for f in fields:
+            if f.default_factory is not dataclasses.MISSING:
+                raise TypeError(f"{kind}.{f.name}: a default must be a value, not a factory")
+        dc._DEFAULTS = {f.name: f.default for f in fields if f.default is not dataclasses.MISSING}
         _KINDS[kind] = dc
         return dc
 
@@ -472,9 +507,12 @@ def decode(data: bytes, expect: type[Message] | None = None) -> Message:
     if wire.keys() != cls._NAMES:
         for name, _ in cls._FIELDS:
             if name not in wire:
-                raise MessageError(kind, name, "missing field")
+                if name not in cls._DEFAULTS:
+                    raise MessageError(kind, name, "missing field")
+                wire[name] = cls._DEFAULTS[name]
         extra = sorted(str(k) for k in wire if k not in cls._NAMES)
-        raise MessageError(kind, extra[0], "unknown field")
+        if extra:
+            raise MessageError(kind, extra[0], "unknown field")
     msg = object.__new__(cls)
     flat = _flat_floats(cls, wire, msg)
     name = ""
@@ -492,10 +530,11 @@ def _flat_floats(cls: type[Message], wire: dict[str, Any], msg: Message) -> froz
     """Set ``cls``'s fixed-length 1-D float arrays on ``msg`` as views of one array; their names.
 
     The common case of a 1 kHz message (an ``ArmState`` has seven): when every
-    such list on the wire has its length and holds only floats, and their sum
-    is finite, one array, one sum and one freeze serve them all, which is what
-    seven converters would have made. Anything else (an int, a bool, a wrong
-    length, a NaN) leaves them all to the converters, which say what is wrong.
+    such list on the wire has its length and holds only floats, their sum is
+    finite and every element within its field's limit, one array, one sum, one
+    limit test and one freeze serve them all, which is what seven converters
+    would have made. Anything else (an int, a bool, a wrong length, a NaN,
+    1e308 N) leaves them all to the converters, which say what is wrong.
     """
     fields = cls._FLAT
     if len(fields) < 2:
@@ -512,6 +551,9 @@ def _flat_floats(cls: type[Message], wire: dict[str, Any], msg: Message) -> froz
     if not math.isfinite(sum(joined)):
         return frozenset()
     a = np.array(joined)
+    limit = cls._FLAT_LIMIT
+    if limit is not None and not (np.abs(a) <= limit).all():
+        return frozenset()
     a.setflags(write=False)
     i = 0
     for name, n in fields:
@@ -523,28 +565,49 @@ def _flat_floats(cls: type[Message], wire: dict[str, Any], msg: Message) -> froz
 # --------------------------------------------------------------------------- kinds
 
 
+# Physical plausibility of a quantity (``array(limit=...)``, ``scalar(bounds=...)``):
+# orders of magnitude beyond anything a Franka or the cell produces (joints within
+# +-3 rad and 2.6 rad/s, torques 87 Nm, a reach of 0.9 m, wrenches of tens of N), so
+# that no real value comes near them, yet small enough that a window of a thousand
+# such samples still sums to a finite float. A value beyond one has no meaning, as a
+# NaN has none; operating limits are far tighter and are the receiver's.
+ANGLE_LIMIT_RAD = 100.0  # a joint angle [rad]
+RATE_LIMIT = 1e4  # a joint or Cartesian velocity [rad/s, m/s]
+POSITION_LIMIT_M = 1e3  # a position in the cell, and the entries of a pose [m, -]
+EFFORT_LIMIT = 1e6  # a force or torque, measured or commanded [N, Nm]
+NS_RANGE = (0, 2**63 - 1)  # a time stamp or a sequence number: never negative
+QUAT_NORM_TOL = 1e-3  # how far a frame quaternion's norm may be from 1 [-]
+
+
 @message("arm_state")
 class ArmState(Message):
     """One arm's state at one sim tick; names follow libfranka ``RobotState``."""
 
-    stamp_ns: int  # sim time of this tick [ns]
-    seq: int  # sim tick number
+    stamp_ns: int = scalar(bounds=NS_RANGE)  # sim time of this tick [ns]
+    seq: int = scalar(bounds=NS_RANGE)  # sim tick number (restarts from 0 with each epoch)
     arm: str  # arm name, e.g. "left"
-    q_rad: FloatArray = array(7)  # measured joint positions [rad]
-    dq_rad_s: FloatArray = array(7)  # measured joint velocities [rad/s]
-    tau_J_Nm: FloatArray = array(7)  # measured joint torques [Nm]
+    q_rad: FloatArray = array(7, limit=ANGLE_LIMIT_RAD)  # measured joint positions [rad]
+    dq_rad_s: FloatArray = array(7, limit=RATE_LIMIT)  # measured joint velocities [rad/s]
+    tau_J_Nm: FloatArray = array(7, limit=EFFORT_LIMIT)  # measured joint torques [Nm]
     # end-effector pose in the base/world frame, 4x4 homogeneous, COLUMN-MAJOR as in
     # libfranka: T = O_T_EE.reshape(4, 4, order="F"), position = O_T_EE[12:15] [m]
-    O_T_EE: FloatArray = array(16)
-    O_dP_EE: FloatArray = array(6)  # EE twist [vx, vy, vz, wx, wy, wz], world [m/s, rad/s]
+    O_T_EE: FloatArray = array(16, limit=POSITION_LIMIT_M)
+    # EE twist [vx, vy, vz, wx, wy, wz], world [m/s, rad/s]
+    O_dP_EE: FloatArray = array(6, limit=RATE_LIMIT)
     # estimated external wrench [fx, fy, fz, tx, ty, tz] world [N, Nm]; libfranka sign:
     # the wrench the robot exerts on the environment
-    O_F_ext_hat_K: FloatArray = array(6)
-    O_F_ff_K: FloatArray = array(6)  # feed-forward wrench applied this tick, world [N, Nm]
-    control_command_success_rate: float  # share of recent ticks whose command was applied [0..1]
+    O_F_ext_hat_K: FloatArray = array(6, limit=EFFORT_LIMIT)
+    # feed-forward wrench applied this tick, world [N, Nm]
+    O_F_ff_K: FloatArray = array(6, limit=EFFORT_LIMIT)
+    # share of recent ticks whose command was applied [0..1]
+    control_command_success_rate: float = scalar(bounds=(0.0, 1.0))
     mp_id: int  # id of the MPCommand set-point in force (0 before any)
     grasping: bool  # gripper closed on an object
     wall_ns: int  # time.monotonic_ns() at publish, for latency [ns]
+    # The sim process that made this sample: drawn once per sim start, never 0. A new
+    # epoch (a restarted sim, whose seq starts again from 0) restarts its readers'
+    # tick streams. 0: a sender that does not say (e.g. a recording made before it).
+    epoch: int = scalar(bounds=NS_RANGE, default=0)
 
 
 DETECTORS = ("cci", "fc", "dfdt", "cusum")  # ours (CEI + CCI), the paper's two baselines, CUSUM
@@ -626,8 +689,9 @@ class ClipTruth(Message):
     touching_base: BoolArray = bool_array(-1)  # cable touches the base below the opening
     in_pocket: BoolArray = bool_array(-1)  # cable is inside the clip pocket
     at_rear_wall: BoolArray = bool_array(-1)  # cable touches the pocket's rear wall
-    force_n: FloatArray = array(-1)  # contact force magnitude cable <-> clip [N]
-    resist_y_n: FloatArray = array(-1)  # that force on the cable along -y of the clip's frame [N]
+    force_n: FloatArray = array(-1, limit=EFFORT_LIMIT)  # contact force magnitude cable <-> clip [N]
+    # that force on the cable along -y of the clip's frame [N]
+    resist_y_n: FloatArray = array(-1, limit=EFFORT_LIMIT)
 
     def check(self) -> None:
         n = len(self.clips)
@@ -679,9 +743,16 @@ class MPContext(Message):
     mp_name: str  # "approach", "stretch", "contact", "pause", "insertion", "fixed", ...
     attempt: int  # clip-fixing iteration id; the contact-state sequence restarts when it changes
     fixture: str  # active fixture, e.g. "P2"
-    frame_pos_m: FloatArray = array(3)  # active object frame origin in world [m]
-    frame_quat_wxyz: FloatArray = array(4)  # active object frame orientation (y: insertion axis)
+    frame_pos_m: FloatArray = array(3, limit=POSITION_LIMIT_M)  # active object frame origin in world [m]
+    # active object frame orientation (y: insertion axis); a unit quaternion within
+    # QUAT_NORM_TOL, as the estimator reads its axis without normalising it
+    frame_quat_wxyz: FloatArray = array(4)
     wall_ns: int  # time.monotonic_ns() at publish [ns]
+
+    def check(self) -> None:
+        norm = math.sqrt(sum(x * x for x in self.frame_quat_wxyz.tolist()))
+        if not abs(norm - 1.0) <= QUAT_NORM_TOL:
+            raise self.invalid("frame_quat_wxyz", f"expected a unit quaternion, got norm {norm:g}")
 
 
 @message("indicators")
@@ -743,6 +814,9 @@ class EstimatorStatus(Message):
     unmatched: int  # ticks for which only one arm's sample arrived
     core_p99_us: float  # core cost per sample over the last status period, 99th percentile [us]
     message: str  # human-readable summary
+    # tick-stream restarts: a new sim epoch, or a seq far behind or ahead of the stream's
+    restarts: int = 0
+    nonfinite: int = 0  # times the core met a non-finite value and reset itself
 
 
 # --------------------------------------------------------------------------- lock-step clock
@@ -790,7 +864,7 @@ class CableShape(Message):
     stamp_ns: int  # sim time the shape was observed at [ns]
     seq: int  # per-sender sequence number
     source: str = scalar(choices=SHAPE_SOURCES)  # "sim" (truth) or "vision" (noisy, late)
-    points_m: FloatArray = array(-1)  # (N * 3,) x, y, z of each point, world [m]
+    points_m: FloatArray = array(-1, limit=POSITION_LIMIT_M)  # (N * 3,) x, y, z of each point, world [m]
     noise_m: float  # standard deviation of the noise added per coordinate [m]
     wall_ns: int  # time.monotonic_ns() at publish [ns]
 

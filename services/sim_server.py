@@ -21,6 +21,7 @@ import argparse
 import ctypes
 import logging
 import os
+import secrets
 import sys
 import threading
 import time
@@ -230,6 +231,9 @@ class SimServer:
         self.realtime = realtime
         self.rt_priority = rt_priority
         self.arms = tuple(runner.controllers)
+        # This sim's epoch in every ArmState (never 0, which means "unknown"): its
+        # readers restart their tick streams when it changes, as seq restarts from 0.
+        self.epoch = secrets.randbelow(2**63 - 1) + 1
         # Batched, not express: the tick's messages leave in one write. Measured
         # with three subscriber processes, three express puts a tick cost the
         # loop 176 us of CPU and arrive p50 0.29 ms later; batched, 98 us and 0.18 ms.
@@ -498,6 +502,7 @@ class SimServer:
                     control_command_success_rate=s.control_command_success_rate,
                     mp_id=s.mp_id,
                     grasping=s.grasping,
+                    epoch=self.epoch,
                     wall_ns=time.monotonic_ns(),
                 )
             )

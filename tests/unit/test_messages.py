@@ -418,22 +418,22 @@ def test_an_int_msgpack_cannot_carry_is_refused_when_built() -> None:
         GripperCommand(stamp_ns=2**64, seq=0, arm="left", commander="x", grasp=True)
 
 
-def test_huge_but_finite_values_are_accepted() -> None:
+def test_huge_but_finite_values_of_a_field_without_a_limit_are_accepted() -> None:
     force = np.array([1e308, 1e308, 1.0])  # their sum overflows; each one is finite
 
-    truth = dataclasses.replace(make_clip_truth(np.random.default_rng(SEED)), force_n=force)
+    command = dataclasses.replace(make_mp_command(np.random.default_rng(SEED)), force_n=force)
 
-    np.testing.assert_array_equal(truth.force_n, force)
+    np.testing.assert_array_equal(command.force_n, force)
 
 
-def test_huge_but_finite_values_on_the_wire_are_accepted() -> None:
-    wire = arm_state_wire()
-    wire["O_F_ext_hat_K"] = [1e308, 1e308, 0.0, 0.0, 0.0, 0.0]  # the arrays' sum overflows
+def test_huge_but_finite_values_on_the_wire_of_a_field_without_a_limit_are_accepted() -> None:
+    wire = cast(dict[str, Any], msgpack.unpackb(encode(make_mp_command(np.random.default_rng(SEED)))))
+    wire["force_n"] = [1e308, 1e308, 0.0]  # the arrays' sum overflows
 
     msg = decode(pack(wire))
 
-    assert isinstance(msg, ArmState)
-    np.testing.assert_array_equal(msg.O_F_ext_hat_K, wire["O_F_ext_hat_K"])
+    assert isinstance(msg, MPCommand)
+    np.testing.assert_array_equal(msg.force_n, wire["force_n"])
 
 
 def test_ints_in_a_float_array_on_the_wire_are_floats_after_decoding() -> None:

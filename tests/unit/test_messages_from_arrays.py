@@ -31,6 +31,7 @@ def arm_state_fields(rng: np.random.Generator) -> dict[str, Any]:
         "mp_id": 12,
         "grasping": True,
         "wall_ns": 123_456_789_000,
+        "epoch": 7,
     }
 
 
@@ -71,11 +72,14 @@ def test_an_arm_state_from_arrays_survives_an_encode_decode_round_trip() -> None
 
 # from_arrays sums with ndarray.sum(), which warns on the overflow it then handles.
 @pytest.mark.filterwarnings("ignore:overflow encountered in reduce:RuntimeWarning")
-def test_huge_but_finite_values_whose_sum_overflows_are_accepted() -> None:
+def test_huge_but_finite_values_whose_sum_overflows_pass_here_and_are_refused_at_decode() -> None:
+    # from_arrays proves finiteness only; the physical limits are the receivers' check
     fields = arm_state_fields(np.random.default_rng(SEED))
     fields["tau_J_Nm"] = np.full(7, 1e308)  # the sum is inf; every value is finite
     msg = ArmState.from_arrays(**fields)
-    assert msg == ArmState(**fields)
+    np.testing.assert_array_equal(msg.tau_J_Nm, fields["tau_J_Nm"])
+    with pytest.raises(MessageError, match="tau_J_Nm"):
+        decode(encode(msg))
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf], ids=["nan", "inf", "-inf"])
