@@ -10,8 +10,9 @@ before it still decode.
 
 A message is checked once, when it is built (``ArmState(...)`` or ``decode``):
 types, shapes, finiteness, per-field choices/bounds (``scalar(bounds=...)``,
-``array(..., limit=...)``) and the kind's ``check()`` hook. Arrays are stored as read-only float64 (or bool) copies, so a built message
-cannot change afterwards and ``encode`` can never send a NaN.
+``array(..., limit=...)``) and the kind's ``check()`` hook. Arrays are stored as
+read-only float64 (or bool) copies, so a built message cannot change afterwards
+and ``encode`` can never send a NaN.
 
 Adding a kind is one dataclass::
 
@@ -411,7 +412,9 @@ def message(kind: str) -> Callable[[type[M]], type[M]]:
         )
         dc._FLAT_NAMES = frozenset(name for name, _ in dc._FLAT)
         limit_of = {f.name: f.metadata[_SPEC].limit for f in fields if f.name in dc._FLAT_NAMES}
-        limits = [math.inf if limit_of[name] is None else limit_of[name] for name, n in dc._FLAT for _ in range(n)]
+        limits = [
+            math.inf if limit_of[name] is None else limit_of[name] for name, n in dc._FLAT for _ in range(n)
+        ]
         dc._FLAT_LIMIT = np.array(limits) if any(lim < math.inf for lim in limits) else None
         for f in fields:
             if f.default_factory is not dataclasses.MISSING:
