@@ -5,6 +5,9 @@ two arms' samples by tick (``services.ticks``), runs the pure core
 (``services.core.estimator``) on every tick and publishes the indicators of
 every tick, a contact event on every transition of any detector, and 1 Hz
 health counters. Bad input is counted and skipped; the loop never stops on it.
+A restarted sim (a new epoch), a seq far off the stream's, or a non-finite
+value in the core restarts the assembler's stream or the core, counted in the
+status (``restarts``, ``nonfinite``) and logged, throttled by kind.
 
     clipfix-estimator --connect tcp/127.0.0.1:7447 --cell cell0
 """
@@ -43,6 +46,7 @@ from common.messages import (
     Indicators,
     MPContext,
 )
+from common.throttle import ThrottledLog
 from services.core.estimator import DETECTORS, ContactEstimator, EstimatorConfig, Output
 from services.ticks import Tick, TickAssembler
 
@@ -85,8 +89,11 @@ class EstimatorNode:
         self.costs: deque[float] = deque(maxlen=COST_WINDOW)
         self.processed = 0
         self.last_stamp_ns = 0
+        self.last_seq: int | None = None
         self._status_seq = 0
         self._event_seq = 0
+        self._log = ThrottledLog(logger)
+        self._nonfinite_seen = 0
         # A latest-value topic, droppable under congestion; on the sim's lock-step
         # clock every tick waits for its indicators, and one dropped cost the tick
         # the sim's patience (1 s) and the run its determinism: delivered reliably.
@@ -128,7 +135,19 @@ class EstimatorNode:
         with self.lock:
             if self._closing:
                 return
-            for tick in self.ticks.add_state(msg):
+            stream = self.ticks.stream
+            ticks = self.ticks.add_state(msg)
+            if self.ticks.stream != stream:
+                self._log.warning(
+                    "restart",
+                    "tick stream %d: %s sample seq %d, epoch %d, after seq %s of the stream before",
+                    self.ticks.stream,
+                    msg.arm,
+                    msg.seq,
+                    msg.epoch,
+                    self.last_seq,
+                )
+            for tick in ticks:
                 self._process(tick)
 
     def _on_context(self, msg: MPContext) -> None:
@@ -144,6 +163,17 @@ class EstimatorNode:
         self.costs.append(time.perf_counter() - t0)
         self.processed += 1
         self.last_stamp_ns = t.stamp_ns
+        self.last_seq = t.seq
+        if self.core.nonfinite != self._nonfinite_seen:
+            self._nonfinite_seen = self.core.nonfinite
+            self._log.warning(
+                "nonfinite",
+                "core met a non-finite value at tick %d (f_c_raw %r, f_push %r); restarted (%d so far)",
+                t.seq,
+                t.f_c_raw,
+                t.f_push,
+                self.core.nonfinite,
+            )
         # Events first: the sim's reflexes wait on them, the indicators' readers do not;
         # and the reflexes' copies before everyone else's.
         sent = []
@@ -181,7 +211,9 @@ class EstimatorNode:
                 unmatched=a.unmatched,
                 core_p99_us=float(np.percentile(costs, 99) * 1e6),
                 message=f"ticks={self.processed} gaps={a.gaps} stale={a.stale} bad={bad} "
-                f"unmatched={a.unmatched}",
+                f"unmatched={a.unmatched} restarts={a.stream} nonfinite={self.core.nonfinite}",
+                restarts=a.stream,
+                nonfinite=self.core.nonfinite,
             )
         self._pub_status.put(msg)
         return msg
@@ -200,8 +232,8 @@ class EstimatorNode:
 
 
 def step(core: ContactEstimator, t: Tick) -> Output:
-    """Run the core on one tick."""
-    return core.update(t.stamp_ns, t.f_c_raw, t.f_push, t.phase, t.mp_id, t.attempt)
+    """Run the core on one tick; a tick of a new stream restarts it (``Tick.stream``)."""
+    return core.update(t.stamp_ns, t.f_c_raw, t.f_push, t.phase, t.mp_id, t.attempt, t.stream)
 
 
 def indicators_of(t: Tick, out: Output, wall_ns: int) -> Indicators:

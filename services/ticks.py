@@ -13,7 +13,15 @@ offline replay compute exactly the same ticks from the same messages:
   has not arrived waits up to ``context_wait_ticks`` ticks, then goes out read
   as ``Phase.OTHER`` and counts as ``stale``;
 - ``f_c_raw = y . F_left + y . F_right`` from ``O_F_ext_hat_K`` and ``f_push``
-  the same from ``O_F_ff_K``, each product by ``common.frames.along``.
+  the same from ``O_F_ff_K``, each product by ``common.frames.along``;
+- a sample of another sim epoch (``ArmState.epoch``: a restarted sim counts
+  its ticks from 0 again), or whose seq lies more than ``rewind_ticks`` behind
+  the newest or ``jump_ticks`` ahead of it, starts a new *stream*: what was
+  waiting is dropped (counted), and the ticks after it carry the next
+  ``Tick.stream``, on which the core restarts too (``services.estimator.step``).
+  Without this one sample with a huge seq, or a sim restart, made every later
+  sample look stale for good; a lone lying sample now costs two restarts (to
+  it and back) and the stream goes on.
 """
 
 from __future__ import annotations
@@ -21,12 +29,15 @@ from __future__ import annotations
 from collections import OrderedDict
 from dataclasses import dataclass
 
+from common.errors import ConfigError
 from common.frames import along, insertion_axis
 from common.messages import ArmState, MPContext
 from services.core.estimator import Phase
 
 ARMS = ("left", "right")
 CONTEXTS_KEPT = 256
+REWIND_TICKS = 1_000  # 1 s at 1 kHz: later than that, a sample is not late but from another run
+JUMP_TICKS = 60_000  # 1 min at 1 kHz
 
 
 @dataclass(frozen=True, slots=True)
@@ -42,6 +53,7 @@ class Tick:
     attempt: int
     fixture: str
     source_wall_ns: int  # the later of the two samples' publish times
+    stream: int = 0  # the assembler's restarts before this tick (a new one restarts the core)
 
 
 @dataclass
@@ -60,14 +72,37 @@ class TickAssembler:
         context_wait_ticks: how long a tick may wait for its MP context.
         match_window_ticks: how far newer ticks may run ahead before an
             incomplete older tick is given up.
+        rewind_ticks: a seq this far behind the newest starts a new stream
+            (a sender that restarted without saying so); closer, it is stale.
+        jump_ticks: a seq this far ahead of the newest starts a new stream:
+            within one sim run no link loses a minute of ticks.
+
+    Raises:
+        ConfigError: a window is out of its range.
     """
 
     def __init__(
-        self, arms: tuple[str, ...] = ARMS, *, context_wait_ticks: int = 20, match_window_ticks: int = 20
+        self,
+        arms: tuple[str, ...] = ARMS,
+        *,
+        context_wait_ticks: int = 20,
+        match_window_ticks: int = 20,
+        rewind_ticks: int = REWIND_TICKS,
+        jump_ticks: int = JUMP_TICKS,
     ) -> None:
+        if not match_window_ticks < rewind_ticks:
+            raise ConfigError(
+                "rewind_ticks", rewind_ticks, f"must be > match_window_ticks ({match_window_ticks})"
+            )
+        if not rewind_ticks <= jump_ticks:
+            raise ConfigError("jump_ticks", jump_ticks, f"must be >= rewind_ticks ({rewind_ticks})")
         self.arms = arms
         self.context_wait_ticks = context_wait_ticks
         self.match_window_ticks = match_window_ticks
+        self.rewind_ticks = rewind_ticks
+        self.jump_ticks = jump_ticks
+        self._epoch: int | None = None
+        self.stream = 0  # restarts so far (Tick.stream of the ticks now assembled)
         self._contexts: OrderedDict[int, _Context] = OrderedDict()
         self._pending: dict[int, dict[str, ArmState]] = {}
         self._ready: list[int] = []  # complete ticks not yet emitted, in order
@@ -101,6 +136,13 @@ class TickAssembler:
         if s.arm not in self.arms:
             self.bad_samples += 1
             return []
+        newest = self._newest
+        if s.epoch != self._epoch or (
+            newest >= 0 and (s.seq > newest + self.jump_ticks or s.seq < newest - self.rewind_ticks)
+        ):
+            if self._epoch is not None:
+                self._restart()
+            self._epoch = s.epoch
         if self._last_seq is not None and s.seq <= self._last_seq:
             self.stale += 1
             return []
@@ -129,6 +171,17 @@ class TickAssembler:
         return out
 
     # -------------------------------------------------------------- private
+    def _restart(self) -> None:
+        """Start a new stream: drop what waits (counted), keep the MP contexts."""
+        self.stream += 1
+        self.unmatched += len(self._pending)
+        self.stale += len(self._ready)
+        self._pending.clear()
+        self._ready.clear()
+        self._stash.clear()
+        self._last_seq = None
+        self._newest = -1
+
     def _expire(self) -> None:
         horizon = self._newest - self.match_window_ticks
         if not self._pending or min(self._pending) >= horizon:
@@ -175,4 +228,4 @@ class TickAssembler:
             f_p += along(axis, s.O_F_ff_K.tolist())
             wall = max(wall, s.wall_ns)
             stamp = s.stamp_ns
-        return Tick(seq, stamp, f_c, f_p, phase, mp_id, attempt, self._fixture, wall)
+        return Tick(seq, stamp, f_c, f_p, phase, mp_id, attempt, self._fixture, wall, self.stream)

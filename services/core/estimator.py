@@ -72,6 +72,17 @@ How the indicators are taken from sampled, noisy data
 
 The contact-state sequence zeta of an attempt starts ``[0]`` and each detector
 keeps its own; CEI establishment appends 1 to all of them.
+
+Restarts
+--------
+A tick of another *stream* (``update(stream=...)``: the tick assembler started
+over, e.g. on a sim restart) restarts everything, as a fresh core would
+(counted in ``restarts``). So does a non-finite value met in the inputs or in
+what a tick computed (counted in ``nonfinite``; e.g. finite but huge forces
+whose running sums overflow): that tick returns a neutral output, all zeros,
+and the next tick starts afresh. Without it one such sample left the running
+sums inf or NaN for good. The check is one sum of the tick's results: constant
+and small.
 """
 
 from __future__ import annotations
@@ -295,6 +306,9 @@ class Output(NamedTuple):
     events: tuple[tuple[int, int], ...]  # (detector index, new state) detected at this tick
 
 
+_NEUTRAL = Output(0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, 0.0, (0, 0, 0, 0), ())
+
+
 class _Sequence:
     """One detector's contact-state sequence of the current attempt (bounded)."""
 
@@ -393,8 +407,16 @@ class ContactEstimator:
     """
 
     def __init__(self, config: EstimatorConfig | None = None) -> None:
-        c = config or EstimatorConfig()
-        self.config = c
+        self.config = config or EstimatorConfig()
+        self.ticks = 0
+        self.stream = 0  # the stream being read (see the module docstring, "Restarts")
+        self.restarts = 0  # restarts on a new stream
+        self.nonfinite = 0  # restarts on a non-finite value
+        self._start()
+
+    def _start(self) -> None:
+        """(Re)initialise every piece of state but the counters: a fresh core."""
+        c = self.config
         self._smooth = Bartlett(c.samples(c.window_s))
         # The push is smoothed by the same window so that both sides of the
         # quotient carry the same group delay.
@@ -420,7 +442,6 @@ class ContactEstimator:
         self._state = [0, 0, 0, 0]  # last entry of each detector's zeta (mirrors seqs)
         self.mp_id: int | None = None
         self.attempt: int | None = None
-        self.ticks = 0
 
     # -------------------------------------------------------------- public
     def zeta(self, detector: str = "cci") -> tuple[int, ...]:
@@ -436,7 +457,14 @@ class ContactEstimator:
         return test.stats.mean, max(test.stats.std, test.floor)
 
     def update(
-        self, t_ns: int, f_c_raw: float, f_push: float, phase: Phase, mp_id: int, attempt: int
+        self,
+        t_ns: int,
+        f_c_raw: float,
+        f_push: float,
+        phase: Phase,
+        mp_id: int,
+        attempt: int,
+        stream: int = 0,
     ) -> Output:
         """Process one tick.
 
@@ -447,9 +475,16 @@ class ContactEstimator:
             phase: how to read the tick (from the MP in force).
             mp_id: the set-point in force; a new id restarts the tests.
             attempt: the clip-fixing iteration; a new one restarts zeta.
+            stream: the tick stream (``services.ticks.Tick.stream``); a new one restarts all.
         """
         c = self.config
         self.ticks += 1
+        if stream != self.stream:
+            self.stream = stream
+            self.restarts += 1
+            self._start()
+        if not math.isfinite(f_c_raw + f_push):
+            return self._nonfinite()
         if attempt != self.attempt:
             self.attempt = attempt
             for s in self.seqs:
@@ -523,6 +558,22 @@ class ContactEstimator:
                     self._step_ztest(DFDT, self._dfdt, dfdt, t_ns, events)
                 self._step_threshold(f_c, t_ns, events)
         st = self._cci.stats
+        sigma = st.std
+        # One sum proves every result and running statistic finite (an overflow of
+        # finite values counts too: they are far beyond anything physical).
+        if not math.isfinite(
+            f_c
+            + f_push_s
+            + rho_e
+            + rho_c
+            + dfdt
+            + st.mean
+            + sigma
+            + self._dfdt.stats._m2
+            + self._gp
+            + self._gm
+        ):
+            return self._nonfinite()
         return Output(
             f_c_raw,
             f_c,
@@ -531,13 +582,19 @@ class ContactEstimator:
             rho_c,
             valid,
             st.mean,
-            st.std,
+            sigma,
             dfdt,
             (state[0], state[1], state[2], state[3]),
             tuple(events) if events else (),
         )
 
     # ------------------------------------------------------------- private
+    def _nonfinite(self) -> Output:
+        """Restart on a non-finite value; the neutral output of the tick that met it."""
+        self.nonfinite += 1
+        self._start()
+        return _NEUTRAL
+
     def _restart_tests(self, need: int) -> None:
         self._cci.restart(need)
         self._dfdt.restart(need)
