@@ -31,6 +31,7 @@ import zenoh
 
 from common.errors import ClipFixError, ConfigError, MessageError, QueryError
 from common.messages import Message, decode, encode
+from common.throttle import ThrottledLog
 
 logger = logging.getLogger(__name__)
 
@@ -488,6 +489,8 @@ class _BusBase:
         self._decode_errors = 0
         self._callback_errors = 0
         self._logged_errors: collections.Counter[str] = collections.Counter()
+        # A callback that fails on every 1 kHz sample must not write a traceback each time.
+        self._callback_log = ThrottledLog(logger)
         self._handles: set[_Handle] = set()
         self._closed = False
 
@@ -732,7 +735,8 @@ class _BusBase:
         except Exception:  # never raise into the bus thread
             with self._lock:
                 self._callback_errors += 1
-            logger.exception("callback for %s failed", key)
+                count = self._callback_errors
+            self._callback_log.exception(key, "callback for %s failed (%d so far on the bus)", key, count)
 
 
 # --------------------------------------------------------------------------- zenoh

@@ -54,6 +54,7 @@ from common.messages import (
     MPCommand,
     SimStatus,
 )
+from common.throttle import ThrottledLog
 from services.sim_clock import LockstepBarrier, check_parties
 from sim.physics import Cell, ClipContacts
 from sim.reflex import Reflexes
@@ -234,6 +235,7 @@ class SimServer:
         # This sim's epoch in every ArmState (never 0, which means "unknown"): its
         # readers restart their tick streams when it changes, as seq restarts from 0.
         self.epoch = secrets.randbelow(2**63 - 1) + 1
+        self._log = ThrottledLog(logger)
         # Batched, not express: the tick's messages leave in one write. Measured
         # with three subscriber processes, three express puts a tick cost the
         # loop 176 us of CPU and arrive p50 0.29 ms later; batched, 98 us and 0.18 ms.
@@ -451,8 +453,13 @@ class SimServer:
     ) -> None:
         """Log and publish a ``SimStatus``; ``wall_ns`` defaults to now."""
         self._status_seq += 1
-        log = logger.warning if level != "info" else logger.info
-        log("%s %s%s: %s", code, arm, f".{field}" if field else "", text)
+        # A commander that sends a bad command every tick gets one line per period and
+        # code, not a thousand a second; every status is still published.
+        where = f"{arm}.{field}" if field else arm
+        if level == "info":
+            logger.info("%s %s: %s", code, where, text)
+        else:
+            self._log.warning(f"{code}:{arm}", "%s %s: %s", code, where, text)
         self._pub_status.put(
             SimStatus(
                 stamp_ns=int(round(self.runner.time_s * 1e9)),
