@@ -965,3 +965,62 @@ def test_the_config_rejects_a_non_finite_value_in_every_field(name: str, value: 
 def test_the_config_accepts_the_edges_of_its_ranges(changes: dict[str, Any]) -> None:
     cfg = EstimatorConfig(**changes)
     ContactEstimator(cfg).update(T0_NS, 1.0, 1.0, Phase.CONTACT, CONTACT_MP, ATTEMPT)
+
+
+# --- restarts: a new stream, a non-finite value ------------------------------------------------
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
+def test_a_non_finite_input_gives_a_neutral_tick_restarts_the_core_and_is_counted(bad: float) -> None:
+    trace = make_trace(snap_t_s=SNAP_T_S)
+    est, _ = run(trace)
+    assert len(est.zeta()) > 1  # the run left a sequence ...
+    out = est.update(T0_NS, bad, 1.0, Phase.INSERTION, INSERTION_MP, ATTEMPT)
+    assert est.nonfinite == 1
+    assert all(math.isfinite(x) for x in out[:9]) and out.states == (0, 0, 0, 0) and not out.events
+    assert est.zeta() == (0,) and est.mp_id is None  # ... a fresh core has none
+
+
+def test_after_a_non_finite_value_the_core_computes_what_a_fresh_core_does() -> None:
+    trace = make_trace(snap_t_s=SNAP_T_S, rear_wall_after_s=REAR_WALL_AFTER_S)
+    poisoned = ContactEstimator()
+    run(make_trace(seed=SEED + 1), poisoned)
+    poisoned.update(T0_NS, math.nan, 0.0, Phase.OTHER, 0, 0)
+
+    _, after = run(trace, poisoned)
+    fresh, expected = run(trace)
+
+    assert after == expected  # NamedTuples of floats: exact
+    assert poisoned.zeta() == fresh.zeta() and len(fresh.zeta()) > 2  # the test sees transitions
+
+
+def test_finite_forces_whose_running_sums_overflow_restart_the_core_instead_of_poisoning_it() -> None:
+    est = ContactEstimator()
+    outs = [est.update(T0_NS + i * DT_NS, 1e308, 1e308, Phase.CONTACT, CONTACT_MP, ATTEMPT) for i in range(3)]
+    assert est.nonfinite >= 1
+    for out in outs:
+        assert all(math.isfinite(x) for x in out[:9])
+    # and it reads ordinary forces again at once
+    out = est.update(T0_NS + 3 * DT_NS, 2.0, 4.0, Phase.CONTACT, CONTACT_MP, ATTEMPT)
+    assert out.f_c == pytest.approx(2.0) and out.f_push == 4.0
+
+
+def test_a_tick_of_a_new_stream_restarts_the_core_as_if_fresh() -> None:
+    trace = make_trace(snap_t_s=SNAP_T_S, rear_wall_after_s=REAR_WALL_AFTER_S)
+    est, _ = run(trace)
+    f_c, f_p = trace.f_c_raw.tolist(), trace.f_push.tolist()
+
+    after = [
+        est.update(T0_NS + i * DT_NS, f_c[i], f_p[i], trace.phase[i], trace.mp_id[i], trace.attempt[i], 1)
+        for i in range(len(f_c))
+    ]
+    fresh, expected = run(trace)
+
+    assert est.restarts == 1 and est.nonfinite == 0
+    assert after == expected
+    assert est.zeta() == fresh.zeta()
+
+
+def test_the_same_stream_never_restarts_the_core() -> None:
+    est, _ = run(make_trace())
+    assert est.restarts == 0 and est.nonfinite == 0

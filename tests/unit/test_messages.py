@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Any, cast
 
@@ -12,6 +13,7 @@ import pytest
 
 from common.errors import MessageError
 from common.messages import (
+    EFFORT_LIMIT,
     SCHEMA_VERSION,
     ArmState,
     ClipTruth,
@@ -20,6 +22,7 @@ from common.messages import (
     GripperCommand,
     Message,
     MPCommand,
+    MPContext,
     SimStatus,
     array,
     decode,
@@ -490,3 +493,94 @@ def test_a_field_of_an_unsupported_type_is_refused_at_definition() -> None:
             extra: dict[str, str]
 
     assert "test_dict_field" not in message_kinds()
+
+
+# --------------------------------------------------------------------------- physical limits
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("O_F_ext_hat_K", 1e308),
+        ("O_F_ext_hat_K", -2e6),
+        ("O_F_ff_K", 1e7),
+        ("tau_J_Nm", 1e300),
+        ("q_rad", 1e3),
+        ("dq_rad_s", 1e5),
+        ("O_T_EE", 1e4),
+        ("O_dP_EE", -1e5),
+    ],
+)
+def test_a_finite_but_physically_absurd_arm_state_value_is_rejected_at_decode_by_field(
+    field: str, value: float
+) -> None:
+    wire = arm_state_wire()
+    wire[field] = [value] + wire[field][1:]
+    with pytest.raises(MessageError) as err:
+        decode(pack(wire))
+    assert (err.value.kind, err.value.field) == ("arm_state", field)
+    assert "magnitude" in err.value.reason
+
+
+def test_a_physically_absurd_value_is_rejected_when_built_too() -> None:
+    msg = make_arm_state(np.random.default_rng(SEED))
+    with pytest.raises(MessageError, match="O_F_ext_hat_K"):
+        dataclasses.replace(msg, O_F_ext_hat_K=np.array([1e308, 0.0, 0.0, 0.0, 0.0, 0.0]))
+
+
+def test_values_at_the_limit_are_accepted() -> None:
+    wire = arm_state_wire()
+    wire["O_F_ext_hat_K"] = [EFFORT_LIMIT, -EFFORT_LIMIT, 0.0, 0.0, 0.0, 0.0]
+    assert decode(pack(wire), ArmState).O_F_ext_hat_K[0] == EFFORT_LIMIT
+
+
+@pytest.mark.parametrize(("field", "value"), [("seq", -1), ("stamp_ns", -5), ("epoch", -1)])
+def test_a_negative_arm_state_seq_stamp_or_epoch_is_rejected(field: str, value: int) -> None:
+    wire = arm_state_wire()
+    wire[field] = value
+    with pytest.raises(MessageError, match=field):
+        decode(pack(wire))
+
+
+@pytest.mark.parametrize("rate", [-0.1, 1.5])
+def test_a_command_success_rate_outside_0_to_1_is_rejected(rate: float) -> None:
+    wire = arm_state_wire()
+    wire["control_command_success_rate"] = rate
+    with pytest.raises(MessageError, match="control_command_success_rate"):
+        decode(pack(wire))
+
+
+def test_an_arm_state_recorded_before_the_epoch_field_decodes_with_epoch_0() -> None:
+    wire = arm_state_wire()
+    del wire["epoch"]
+    msg = decode(pack(wire), ArmState)
+    assert msg.epoch == 0
+    assert msg == dataclasses.replace(make_arm_state(np.random.default_rng(SEED)), epoch=0)
+
+
+def test_an_arm_state_built_without_an_epoch_has_epoch_0() -> None:
+    assert make_arm_state(np.random.default_rng(SEED)).epoch == 0
+
+
+def make_mp_context(quat: list[float]) -> MPContext:
+    return MPContext(
+        stamp_ns=1, seq=1, commander="sup", mp_id=3, mp_name="insertion", attempt=1, fixture="P1",
+        frame_pos_m=np.zeros(3), frame_quat_wxyz=np.array(quat), wall_ns=1,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "quat", [[2.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [1e-3, 0.0, 0.0, 0.0], [1.0, 1.0, 0, 0]]
+)
+def test_an_mp_context_with_a_non_unit_quaternion_is_rejected(quat: list[float]) -> None:
+    with pytest.raises(MessageError, match="frame_quat_wxyz"):
+        make_mp_context(quat)
+    wire = cast(dict[str, Any], msgpack.unpackb(encode(make_mp_context([1.0, 0.0, 0.0, 0.0]))))
+    wire["frame_quat_wxyz"] = quat
+    with pytest.raises(MessageError, match="frame_quat_wxyz"):
+        decode(pack(wire))
+
+
+def test_an_mp_context_quaternion_a_rounding_error_off_unit_is_accepted() -> None:
+    s = math.sqrt(0.5) * (1.0 + 1e-9)
+    assert make_mp_context([s, 0.0, 0.0, s]).frame_quat_wxyz[0] == s
