@@ -281,6 +281,7 @@ class Message:
     _FLAT: ClassVar[tuple[tuple[str, int], ...]]  # the fixed-length 1-D float arrays: (name, length)
     _FLAT_NAMES: ClassVar[frozenset[str]]  # their names
     _FLAT_LIMIT: ClassVar[FloatArray | None]  # their elements' limits, joined (inf: none); None if none
+    _FLAT_LEAST: ClassVar[float]  # the least of those limits
     _DEFAULTS: ClassVar[dict[str, Any]]  # the fields that may be absent on the wire, and their values
 
     stamp_ns: int  # every kind: source time [ns]
@@ -416,6 +417,7 @@ def message(kind: str) -> Callable[[type[M]], type[M]]:
             math.inf if limit_of[name] is None else limit_of[name] for name, n in dc._FLAT for _ in range(n)
         ]
         dc._FLAT_LIMIT = np.array(limits) if any(lim < math.inf for lim in limits) else None
+        dc._FLAT_LEAST = min(limits, default=math.inf)
         for f in fields:
             if f.default_factory is not dataclasses.MISSING:
                 raise TypeError(f"{kind}.{f.name}: a default must be a value, not a factory")
@@ -555,8 +557,12 @@ def _flat_floats(cls: type[Message], wire: dict[str, Any], msg: Message) -> froz
         return frozenset()
     a = np.array(joined)
     limit = cls._FLAT_LIMIT
-    if limit is not None and not (np.abs(a) <= limit).all():
-        return frozenset()
+    if limit is not None:
+        # Every element within the least limit is within its own: two builtins on the
+        # list, cheaper than numpy's element-wise test, which decides only the rest.
+        least = cls._FLAT_LEAST
+        if not (-least <= min(joined) and max(joined) <= least) and not (np.abs(a) <= limit).all():
+            return frozenset()
     a.setflags(write=False)
     i = 0
     for name, n in fields:
