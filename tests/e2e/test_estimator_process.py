@@ -141,8 +141,12 @@ class Supervisor:
         self.run("contact", p)
         y0 = self.hand_y_m()
         # The contact MP's limits are the supervisor's: its time, and its travel (the hands past the clip).
+        # Its time on the estimator's clock: a free-running sim on a loaded machine ran past the
+        # limit before the estimator had read the ticks in which it established contact.
         if not self.until(
-            lambda: self.zeta() == (0, 1) or self.hand_y_m() - y0 > CONTACT_TRAVEL_LIMIT_M, CONTACT_TIMEOUT_S
+            lambda: self.zeta() == (0, 1) or self.hand_y_m() - y0 > CONTACT_TRAVEL_LIMIT_M,
+            CONTACT_TIMEOUT_S,
+            self.estimator_time_s,
         ) or self.zeta() != (0, 1):
             return self.zeta()  # missed contact: the contact MP ran to its limit
         self.run("pause", p)
