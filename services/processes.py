@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -19,9 +20,26 @@ from common.bus import PARENT_PID_ENV
 STOP_TIMEOUT_S = 5.0
 
 
+# Ports picked for explicit listeners lie below Linux's ephemeral range (32768-60999):
+# a port the kernel handed out and took back is soon handed to the next
+# ephemeral bind, and every zenoh peer session listens on one (its default
+# ``tcp/127.0.0.1:0``); an e2e sim once lost its port to such a session in the
+# moment between the pick and its own bind.
+EXPLICIT_PORTS = (20000, 32000)
+
+
 def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+    """A TCP port on 127.0.0.1 that was free a moment ago, outside the ephemeral range."""
+    rng = random.SystemRandom()
+    for _ in range(64):
+        port = rng.randrange(*EXPLICIT_PORTS)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # all taken: let the kernel pick
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 
