@@ -102,13 +102,15 @@ def test_table2_and_fig5_run_end_to_end(tmp_path: Path) -> None:
 
 
 def test_table3_runs_the_real_processes_with_and_without_estimation(tmp_path: Path) -> None:
-    args = ("table3", "--table3-seeds", "1", "--dz-mm", "10", "--out", str(tmp_path))
+    # One seed a mode, no dz sweep: four lock-step launches took ~9 min of CI; the sweep's
+    # rows are the same launches with another scene file.
+    args = ("table3", "--table3-seeds", "1", "--no-sweep", "--out", str(tmp_path))
     t3 = _experiment(*args, timeout_s=1800.0)
     assert t3.returncode == 0, t3.stderr[-3000:]
     rows = list(csv.DictReader((tmp_path / "table3.csv").open()))
-    # One seed of each mode and one dz of the sweep in each mode: each launch reports its route
-    # (how far a route gets is the physics' and the machine's to decide, not this test's).
-    runs = {(m, dz) for m in ("with", "without") for dz in ("", "10")}
+    # One seed of each mode: each launch reports its route (how far a route gets is the
+    # physics' to decide, not this test's).
+    runs = {(m, "") for m in ("with", "without")}
     assert {(r["mode"], r["dz_mm"]) for r in rows} == runs
     assert {r["fixture"] for r in rows} <= {"P1", "P2", "P3", "P4"}
     assert all(r["fixture"] == "P1" for r in rows[:1])
@@ -118,7 +120,7 @@ def test_table3_runs_the_real_processes_with_and_without_estimation(tmp_path: Pa
     other = ("failed after", "no path")
     assert all(r["outcome"] in outcomes or r["outcome"].startswith(other) for r in rows), rows
     md = (tmp_path / "table3.md").read_text()
-    assert "paper, with estimation" in md and "| +10 |" in md
+    assert "paper, with estimation" in md and "paper, without estimation" in md
 
 
 def test_bad_arguments_are_refused_with_exit_2(tmp_path: Path) -> None:
