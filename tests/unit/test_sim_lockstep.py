@@ -290,7 +290,13 @@ def test_the_first_tick_waits_for_every_followers_token() -> None:
     network = InMemoryNetwork()
     with InMemoryBus(network) as sim_bus, InMemoryBus(network) as bus:
         states: list[int] = []
-        bus.subscribe(KEYS.arm_state_all(), lambda m: states.append(m.seq), expect=ArmState)
+        first = threading.Event()
+
+        def on_state(m: ArmState) -> None:
+            states.append(m.seq)
+            first.set()
+
+        bus.subscribe(KEYS.arm_state_all(), on_state, expect=ArmState)
         server = SimServer(
             CellRunner(Cell(SCENE)), sim_bus, KEYS, realtime=False, lockstep=True,
             followers=("supervisor", "vision"), estimator=False, shape_hz=0.0,
@@ -302,9 +308,7 @@ def test_the_first_tick_waits_for_every_followers_token() -> None:
         loop.join(timeout=0.2)  # the supervisor's token is not up: no tick may start
         assert loop.is_alive() and states == []
         sup = ClockFollower(bus, KEYS, "supervisor")
-        deadline = time.monotonic() + 30.0
-        while not states and time.monotonic() < deadline:
-            time.sleep(0.005)
+        first.wait(30.0)  # the first tick's states
         shutdown.request()
         sup.ack(10**6, 0)  # release the tick it waits at
         loop.join(timeout=30.0)
