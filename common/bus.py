@@ -7,7 +7,11 @@ same schema checks as two processes on :class:`ZenohBus`.
 Callbacks (``subscribe``, ``subscribe_raw``, ``watch_alive``, ``serve``) run on a
 bus thread (a zenoh thread; the publisher's thread for the in-memory bus), never
 raise into it, and must be thread-safe. A payload that fails to decode is counted
-in ``bus.decode_errors``, handed to ``on_error(key, exc)`` and skipped.
+in ``bus.decode_errors``, handed to ``on_error(key, exc)`` and skipped; so is one
+larger than its kind's cap (``common.messages.MAX_PAYLOAD_BYTES``), tested on its
+length before msgpack or numpy read it. Inboxes that keep the latest messages
+drop their oldest when full and count it (``Inbox.dropped``); they never block
+the network thread that delivers.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from typing import TYPE_CHECKING, Any, Literal, Protocol, Self, TypeVar, overloa
 import zenoh
 
 from common.errors import ClipFixError, ConfigError, MessageError, QueryError
-from common.messages import Message, decode, encode
+from common.messages import Message, decode, encode, max_payload_bytes
 from common.throttle import ThrottledLog
 
 logger = logging.getLogger(__name__)
@@ -219,6 +223,11 @@ class Inbox(Protocol[T]):
         """The next message, waiting up to ``timeout_s`` [s]; None on timeout."""
         ...
 
+    @property
+    def dropped(self) -> int:
+        """Samples dropped, oldest first, because the inbox was full (``keep_latest=True``)."""
+        ...
+
     def undeclare(self) -> None: ...
 
 
@@ -278,9 +287,12 @@ class Bus(Protocol):
     ) -> Inbox[Any]:
         """Buffer up to ``maxlen`` messages on ``key`` for pulling.
 
-        ``keep_latest=True``: when full, the oldest is dropped (zenoh RingChannel).
+        ``keep_latest=True``: when full, the oldest is dropped and counted
+        (``Inbox.dropped``); delivery never waits for the consumer.
         ``keep_latest=False``: when full, delivery blocks until the consumer pulls
-        (zenoh FifoChannel) -- a slow consumer then stalls the whole session.
+        (zenoh FifoChannel) -- a slow consumer then stalls the whole session, and
+        a flood on the key stalls every other key of the link: not for input
+        from outside the process's control.
         """
         ...
 
@@ -375,9 +387,45 @@ class _RawPublisher(Protocol):
 
 
 class _RawInbox(Protocol):
+    @property
+    def dropped(self) -> int: ...
     def try_recv(self) -> tuple[str, bytes] | None: ...
     def recv(self, timeout_s: float) -> tuple[str, bytes] | None: ...
     def undeclare(self) -> None: ...
+
+
+class _Ring:
+    """A bounded, thread-safe queue of raw samples that drops its oldest when full, and counts it.
+
+    ``push`` runs on the delivering (network) thread and never waits; a
+    consumer pulls with ``try_recv`` or waits with ``recv``.
+    """
+
+    def __init__(self, maxlen: int) -> None:
+        self._items: collections.deque[tuple[str, bytes]] = collections.deque(maxlen=maxlen)
+        self._changed = threading.Condition()
+        self.dropped = 0
+        self.remove: Callable[[], None] = lambda: None
+
+    def push(self, key: str, data: bytes) -> None:
+        with self._changed:
+            if len(self._items) == self._items.maxlen:
+                self.dropped += 1  # the deque drops the oldest on append
+            self._items.append((key, data))
+            self._changed.notify()
+
+    def try_recv(self) -> tuple[str, bytes] | None:
+        with self._changed:
+            return self._items.popleft() if self._items else None
+
+    def recv(self, timeout_s: float) -> tuple[str, bytes] | None:
+        with self._changed:
+            if not self._changed.wait_for(lambda: bool(self._items), timeout=timeout_s):
+                return None
+            return self._items.popleft()
+
+    def undeclare(self) -> None:
+        self.remove()
 
 
 # a reply: (True, key, payload) or (False, key, error text)
@@ -432,6 +480,10 @@ class _DecodingInbox:
         self._expect = expect
         self._handle = _Handle(bus, raw.undeclare)
 
+    @property
+    def dropped(self) -> int:
+        return self._raw.dropped
+
     def try_recv(self) -> Message | None:
         while (sample := self._raw.try_recv()) is not None:
             msg = self._bus._decode(*sample, self._expect)
@@ -464,6 +516,10 @@ class _PlainInbox:
         self._raw = raw
         self._handle = _Handle(bus, raw.undeclare)
 
+    @property
+    def dropped(self) -> int:
+        return self._raw.dropped
+
     def try_recv(self) -> tuple[str, bytes] | None:
         return self._raw.try_recv()
 
@@ -487,10 +543,13 @@ class _BusBase:
         self._on_error = on_error or self._log_error
         self._lock = threading.Lock()
         self._decode_errors = 0
+        self._oversized = 0
         self._callback_errors = 0
         self._logged_errors: collections.Counter[str] = collections.Counter()
-        # A callback that fails on every 1 kHz sample must not write a traceback each time.
+        # A callback that fails on every 1 kHz sample must not write a traceback each time,
+        # nor a flood of bad payloads a line each: throttled by key.
         self._callback_log = ThrottledLog(logger)
+        self._error_log = ThrottledLog(logger)
         self._handles: set[_Handle] = set()
         self._closed = False
 
@@ -534,6 +593,11 @@ class _BusBase:
     def decode_errors(self) -> int:
         """Received payloads that failed to decode, over the bus's life."""
         return self._decode_errors
+
+    @property
+    def oversized(self) -> int:
+        """Received payloads refused unread for their size (counted in ``decode_errors`` too)."""
+        return self._oversized
 
     @property
     def callback_errors(self) -> int:
@@ -707,6 +771,12 @@ class _BusBase:
 
     def _decode(self, key: str, data: bytes, expect: type[Message] | None) -> Message | None:
         try:
+            cap = max_payload_bytes(expect)
+            if len(data) > cap:  # before msgpack or numpy read a byte of it
+                with self._lock:
+                    self._oversized += 1
+                kind = expect.KIND if expect is not None else "message"
+                raise MessageError(kind, "payload", f"{len(data)} bytes, over the {cap}-byte cap")
             return decode(data, expect) if expect is not None else decode(data)
         except MessageError as exc:
             with self._lock:
@@ -721,13 +791,11 @@ class _BusBase:
             logger.exception("on_error hook failed for %s", key)
 
     def _log_error(self, key: str, exc: Exception) -> None:
-        # a broken sender at 1 kHz must not flood the log: first error per key,
-        # then every 1000th
+        # a broken sender at 1 kHz must not flood the log: throttled by key
         with self._lock:
             self._logged_errors[key] += 1
             count = self._logged_errors[key]
-        if count == 1 or count % 1000 == 0:
-            logger.warning("%s: %s (%d so far on this key)", key, exc, count)
+        self._error_log.warning(key, "%s: %s (%d so far on this key)", key, exc, count)
 
     def _call(self, key: str, callback: Callable[..., None], *args: Any) -> None:
         try:
@@ -760,6 +828,10 @@ class _ZenohPublisher:
 
 
 class _ZenohInbox:
+    """A zenoh FifoChannel (``keep_latest=False``): it blocks its sender when full, drops nothing."""
+
+    dropped = 0
+
     def __init__(self, subscriber: Any) -> None:
         self._sub = subscriber
 
@@ -837,10 +909,13 @@ class ZenohBus(_BusBase):
         return self._session.declare_subscriber(key, handler).undeclare
 
     def _raw_queue(self, key: str, maxlen: int, keep_latest: bool) -> _RawInbox:
-        channel: Any = (
-            zenoh.handlers.RingChannel(maxlen) if keep_latest else zenoh.handlers.FifoChannel(maxlen)
-        )
-        return _ZenohInbox(self._session.declare_subscriber(key, channel))
+        if not keep_latest:
+            return _ZenohInbox(self._session.declare_subscriber(key, zenoh.handlers.FifoChannel(maxlen)))
+        # Our own ring, not zenoh's RingChannel: it counts what it drops. Filled on the
+        # network thread (an append), so nothing waits on a Python thread either.
+        ring = _Ring(maxlen)
+        ring.remove = self._raw_subscribe(key, ring.push, inline=True)
+        return ring
 
     def _raw_token(self, key: str) -> Callable[[], None]:
         return self._session.liveliness().declare_token(key).undeclare
@@ -1028,10 +1103,13 @@ class _MemoryInbox:
             maxlen=maxlen if keep_latest else None
         )
         self._changed = threading.Condition()
+        self.dropped = 0
         self.remove: Callable[[], None] = lambda: None
 
     def push(self, key: str, data: bytes) -> None:
         with self._changed:
+            if self._keep_latest and len(self._items) == self._maxlen:
+                self.dropped += 1
             if not self._keep_latest and not self._changed.wait_for(
                 lambda: len(self._items) < self._maxlen, timeout=_FIFO_BLOCK_S
             ):

@@ -826,6 +826,10 @@ class EstimatorStatus(Message):
     # tick-stream restarts: a new sim epoch, or a seq far behind or ahead of the stream's
     restarts: int = 0
     nonfinite: int = 0  # times the core met a non-finite value and reset itself
+    duplicates: int = 0  # second samples of one arm and tick, skipped
+    # samples held aside as not of the stream (another epoch, or a seq past the
+    # stream's bounds, e.g. forged) and never taken
+    outliers: int = 0
 
 
 # --------------------------------------------------------------------------- lock-step clock
@@ -906,3 +910,36 @@ class SupervisorStatus(Message):
     F_push_n: float  # sampled final insertion push of this iteration [N]
     message: str  # human-readable detail, e.g. the last fixture's outcome
     wall_ns: int  # time.monotonic_ns() at publish [ns]
+
+
+# --------------------------------------------------------------------------- size caps
+
+# The largest payload a receiver decodes, per kind [bytes]: checked on the raw bytes
+# before msgpack or numpy look at them (``common.bus``), so a 10 MB array costs a
+# length test, not a conversion on a network thread. Each is a wide margin over the
+# largest real message of its kind (an ArmState is ~0.9 KB, a ContactEvent of a long
+# attempt ~2 KB, the sim's cable shape ~3 KB, a truth window of 16 clips ~1 KB), and
+# well under what a bug or an attacker would need to hurt.
+MAX_PAYLOAD_BYTES: dict[str, int] = {
+    "arm_state": 4 * 1024,
+    "mp_command": 16 * 1024,
+    "gripper_command": 1024,
+    "clip_truth": 64 * 1024,
+    "sim_status": 16 * 1024,
+    "mp_context": 4 * 1024,
+    "indicators": 4 * 1024,
+    "contact_event": 64 * 1024,
+    "estimator_status": 16 * 1024,
+    "clock_ack": 1024,
+    "cable_shape": 256 * 1024,
+    "supervisor_status": 16 * 1024,
+}
+# A reader that takes any kind (``expect=None``): the largest cap of them all.
+MAX_ANY_PAYLOAD_BYTES = max(MAX_PAYLOAD_BYTES.values())
+
+
+def max_payload_bytes(expect: type[Message] | None = None) -> int:
+    """The size cap of ``expect``'s payloads [bytes]; of any kind's with None."""
+    if expect is None:
+        return MAX_ANY_PAYLOAD_BYTES
+    return MAX_PAYLOAD_BYTES.get(expect.KIND, MAX_ANY_PAYLOAD_BYTES)
