@@ -94,6 +94,7 @@ class EstimatorNode:
         self._event_seq = 0
         self._log = ThrottledLog(logger)
         self._nonfinite_seen = 0
+        self._lost_seen = (0, 0, 0, 0)
         # A latest-value topic, droppable under congestion; on the sim's lock-step
         # clock every tick waits for its indicators, and one dropped cost the tick
         # the sim's patience (1 s) and the run its determinism: delivered reliably.
@@ -135,8 +136,18 @@ class EstimatorNode:
         with self.lock:
             if self._closing:
                 return
-            stream = self.ticks.stream
+            stream, outliers = self.ticks.stream, self.ticks.outliers
             ticks = self.ticks.add_state(msg)
+            if self.ticks.outliers > outliers:
+                self._log.warning(
+                    "outlier",
+                    "held aside a %s sample off the stream: seq %d, epoch %d, after seq %s (%d held so far)",
+                    msg.arm,
+                    msg.seq,
+                    msg.epoch,
+                    self.last_seq,
+                    self.ticks.outliers,
+                )
             if self.ticks.stream != stream:
                 self._log.warning(
                     "restart",
@@ -201,6 +212,17 @@ class EstimatorNode:
             a = self.ticks
             bad = a.bad_samples + self.bus.decode_errors
             self._status_seq += 1
+            lost = (a.gaps, a.unmatched, a.duplicates, a.stale)
+            if lost != self._lost_seen:
+                # the gaps a lossy bus made, once per status period at most
+                self._log.warning(
+                    "gaps",
+                    "arm states lost or repeated so far: gaps=%d ticks, unmatched=%d, duplicates=%d, "
+                    "stale=%d (after tick %s)",
+                    *lost,
+                    self.last_seq,
+                )
+                self._lost_seen = lost
             msg = EstimatorStatus(
                 stamp_ns=self.last_stamp_ns,
                 seq=self._status_seq,
@@ -211,9 +233,12 @@ class EstimatorNode:
                 unmatched=a.unmatched,
                 core_p99_us=float(np.percentile(costs, 99) * 1e6),
                 message=f"ticks={self.processed} gaps={a.gaps} stale={a.stale} bad={bad} "
-                f"unmatched={a.unmatched} restarts={a.stream} nonfinite={self.core.nonfinite}",
+                f"unmatched={a.unmatched} duplicates={a.duplicates} outliers={a.outliers} "
+                f"restarts={a.stream} nonfinite={self.core.nonfinite} oversized={self.bus.oversized}",
                 restarts=a.stream,
                 nonfinite=self.core.nonfinite,
+                duplicates=a.duplicates,
+                outliers=a.outliers,
             )
         self._pub_status.put(msg)
         return msg

@@ -29,6 +29,13 @@ vanishes is no longer waited for.
 
 The inboxes never block the sim: they keep the newest messages, far more
 than a step brings, and are emptied at every step.
+
+What claims a tick far off the stream is ignored and counted (``ignored``):
+an arm state of another epoch or a seq past the stream's bounds
+(``common.streams.StreamGate``; a real restart is followed once consistent
+samples confirm it), indicators, a vision ack or a true shape of a tick far
+past the newest state. One forged seq would
+otherwise end the wait at once, or make it wait for a tick that never comes.
 """
 
 from __future__ import annotations
@@ -53,6 +60,7 @@ from common.messages import (
     Indicators,
     SimStatus,
 )
+from common.streams import JUMP_TICKS, StreamGate, Verdict
 
 logger = logging.getLogger("clipfix.supervisor")
 
@@ -136,6 +144,8 @@ class LockstepIntake:
         self._shape_due = -1  # the newest true shape the sim published up to the tick awaited
         self._frames: list[CableShape] = []  # taken while waiting, handed on with the step
         self._frames_received = 0
+        self._gate: StreamGate[ArmState] = StreamGate()
+        self.ignored = 0  # states, indicators, acks and shapes of ticks far off the stream
         self._decls: list[Declared] = []
         sub = self._decls.append
         for arm in arms:
@@ -176,16 +186,34 @@ class LockstepIntake:
     # ------------------------------------------------------------ bus threads
     def _on_state(self, m: ArmState) -> None:
         with self._cv:
-            self._states[m.arm] = m
+            verdict, taken = self._gate.admit(m.epoch, m.seq, m)
+            if verdict is Verdict.HELD:
+                self.ignored += 1
+                return
+            for _, state in taken:
+                old = self._states.get(state.arm)
+                if verdict is not Verdict.TAKEN or old is None or state.seq >= old.seq:
+                    self._states[state.arm] = state
             self._cv.notify_all()
+
+    def _far_ahead(self, seq: int) -> bool:
+        """Under the lock: ``seq`` lies past any tick the stream could have reached."""
+        if seq <= self._gate.newest + JUMP_TICKS:
+            return False
+        self.ignored += 1
+        return True
 
     def _on_indicators(self, m: Indicators) -> None:
         with self._cv:
+            if self._far_ahead(m.seq):
+                return
             self._indicators = max(self._indicators, m.seq)
             self._cv.notify_all()
 
     def _on_vision_ack(self, m: ClockAck) -> None:
         with self._cv:
+            if self._far_ahead(m.seq):
+                return
             if m.seq >= self._vision_seq:
                 self._vision_seq, self._vision_sent = m.seq, max(self._vision_sent, m.sent)
             self._cv.notify_all()
@@ -234,6 +262,9 @@ class LockstepIntake:
             states = dict(self._states)
         if self._shapes_in is not None:
             for shape in self._shapes_in.drain():
+                with self._cv:
+                    if self._far_ahead(shape.seq):  # a shape's seq counts shape periods: below the tick's
+                        continue
                 self._shape_due = max(self._shape_due, shape.seq)
         while not self._frames_in_hand():
             if stop() or time.monotonic() - woke >= WAKE_S:

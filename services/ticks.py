@@ -4,24 +4,29 @@
 messages into the core's per-tick inputs, so the estimator process and the
 offline replay compute exactly the same ticks from the same messages:
 
-- both arms' samples are joined by ``seq`` (the sim's tick number) and ticks
-  come out in order; a tick whose samples never both arrive is dropped and
-  counted (``unmatched``), sequence numbers that never show up are ``gaps``, a
-  sample for a tick already passed is ``stale``;
+- both arms' samples are joined by ``seq`` (the sim's tick number) and each
+  tick comes out as soon as it is whole, in order: the sim's samples come over
+  one link, in order, so an older tick still incomplete then has lost a sample
+  and is given up (``unmatched``; waiting for it would delay every tick behind
+  it, and on the lock-step clock hang the sim's wait). Sequence numbers that
+  never show up are ``gaps``, a sample for a tick already passed is ``stale``,
+  a second sample of one arm and tick is a ``duplicate``;
 - a tick is read in the MP context its ``mp_id`` names: the fixture's object
   frame gives the insertion axis y, the MP name the phase. A tick whose context
   has not arrived waits up to ``context_wait_ticks`` ticks, then goes out read
   as ``Phase.OTHER`` and counts as ``stale``;
 - ``f_c_raw = y . F_left + y . F_right`` from ``O_F_ext_hat_K`` and ``f_push``
   the same from ``O_F_ff_K``, each product by ``common.frames.along``;
-- a sample of another sim epoch (``ArmState.epoch``: a restarted sim counts
-  its ticks from 0 again), or whose seq lies more than ``rewind_ticks`` behind
-  the newest or ``jump_ticks`` ahead of it, starts a new *stream*: what was
-  waiting is dropped (counted), and the ticks after it carry the next
-  ``Tick.stream``, on which the core restarts too (``services.estimator.step``).
-  Without this one sample with a huge seq, or a sim restart, made every later
-  sample look stale for good; a lone lying sample now costs two restarts (to
-  it and back) and the stream goes on.
+- which samples belong to the stream is a ``common.streams.StreamGate``'s
+  call: a sample of another sim epoch (``ArmState.epoch``: a restarted sim
+  counts its ticks from 0 again), or whose seq lies more than ``rewind_ticks``
+  behind the newest or ``jump_ticks`` ahead of it, is held aside and counted
+  (``outliers``), and changes nothing, unless ``ADOPT_SAMPLES`` consistent
+  ones say a new stream began. Then what was waiting is dropped (counted), and
+  the ticks after it carry the next ``Tick.stream``, on which the core
+  restarts too (``services.estimator.step``); the same stream resumed far
+  ahead (a long silence) goes on without a restart. One forged sample with a
+  huge seq, or a flood of them, is ignored: the stream and the core go on.
 """
 
 from __future__ import annotations
@@ -32,12 +37,11 @@ from dataclasses import dataclass
 from common.errors import ConfigError
 from common.frames import along, insertion_axis
 from common.messages import ArmState, MPContext
+from common.streams import JUMP_TICKS, REWIND_TICKS, StreamGate, Verdict
 from services.core.estimator import Phase
 
 ARMS = ("left", "right")
 CONTEXTS_KEPT = 256
-REWIND_TICKS = 1_000  # 1 s at 1 kHz: later than that, a sample is not late but from another run
-JUMP_TICKS = 60_000  # 1 min at 1 kHz
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,10 +76,10 @@ class TickAssembler:
         context_wait_ticks: how long a tick may wait for its MP context.
         match_window_ticks: how far newer ticks may run ahead before an
             incomplete older tick is given up.
-        rewind_ticks: a seq this far behind the newest starts a new stream
+        rewind_ticks: a seq this far behind the newest is not of the stream
             (a sender that restarted without saying so); closer, it is stale.
-        jump_ticks: a seq this far ahead of the newest starts a new stream:
-            within one sim run no link loses a minute of ticks.
+        jump_ticks: nor is a seq this far ahead of the newest: within one sim
+            run no working link loses a second of ticks.
 
     Raises:
         ConfigError: a window is out of its range.
@@ -101,7 +105,7 @@ class TickAssembler:
         self.match_window_ticks = match_window_ticks
         self.rewind_ticks = rewind_ticks
         self.jump_ticks = jump_ticks
-        self._epoch: int | None = None
+        self._gate: StreamGate[ArmState] = StreamGate(rewind_ticks=rewind_ticks, jump_ticks=jump_ticks)
         self.stream = 0  # restarts so far (Tick.stream of the ticks now assembled)
         self._contexts: OrderedDict[int, _Context] = OrderedDict()
         self._pending: dict[int, dict[str, ArmState]] = {}
@@ -114,7 +118,13 @@ class TickAssembler:
         self.gaps = 0
         self.unmatched = 0
         self.stale = 0
+        self.duplicates = 0
         self.bad_samples = 0
+
+    @property
+    def outliers(self) -> int:
+        """Samples held aside as not of the stream (a forged seq or epoch), never taken."""
+        return self._gate.outliers
 
     # ---------------------------------------------------------------- inputs
     def add_context(self, ctx: MPContext) -> list[Tick]:
@@ -136,19 +146,32 @@ class TickAssembler:
         if s.arm not in self.arms:
             self.bad_samples += 1
             return []
-        newest = self._newest
-        if s.epoch != self._epoch or (
-            newest >= 0 and (s.seq > newest + self.jump_ticks or s.seq < newest - self.rewind_ticks)
-        ):
-            if self._epoch is not None:
-                self._restart()
-            self._epoch = s.epoch
+        verdict, taken = self._gate.admit(s.epoch, s.seq, s)
+        if verdict is Verdict.TAKEN:
+            return self._take(s)
+        if verdict is Verdict.HELD:
+            return []
+        if verdict is Verdict.NEW_STREAM:
+            self._restart()
+        else:  # the stream went on far ahead: what waits here will never complete
+            self.unmatched += len(self._pending)
+            self._pending.clear()
+        out: list[Tick] = []
+        for _, sample in taken:
+            out += self._take(sample)
+        return out
+
+    def _take(self, s: ArmState) -> list[Tick]:
+        """A sample of the stream followed."""
         if self._last_seq is not None and s.seq <= self._last_seq:
-            self.stale += 1
+            if s.seq == self._last_seq:
+                self.duplicates += 1  # most likely: the tick just emitted, again
+            else:
+                self.stale += 1
             return []
         slot = self._pending.setdefault(s.seq, {})
         if s.arm in slot:
-            self.bad_samples += 1  # a duplicate: keep the first
+            self.duplicates += 1  # keep the first
             return []
         slot[s.arm] = s
         if s.seq > self._newest:
@@ -194,8 +217,11 @@ class TickAssembler:
         out: list[Tick] = []
         while self._ready:
             seq = self._ready[0]
-            if not force and self._pending and min(self._pending) < seq:
-                break  # an older tick may still complete (until _expire gives it up)
+            if self._pending and min(self._pending) < seq:
+                # one link, in order: an older tick still incomplete lost a sample
+                for old in [q for q in self._pending if q < seq]:
+                    del self._pending[old]
+                    self.unmatched += 1
             slot = self._stash[seq]
             mp_id = slot[self.arms[0]].mp_id
             ctx = self._contexts.get(mp_id)

@@ -34,6 +34,8 @@ from common.clock import ClockFollower
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import VISION_CLOCK_ROLE, CableShape
+from common.streams import StreamGate, Verdict
+from common.throttle import ThrottledLog
 from services.core.vision import VisionConfig, VisionFrame, VisionStub
 
 logger = logging.getLogger("clipfix.vision")
@@ -62,6 +64,11 @@ class VisionNode:
         self.stub = stub
         self.lock = threading.Lock()
         self.wrong_source = 0  # well-formed shapes on sim/shape not from the sim
+        # A shape whose seq lies far off the stream's (a forged one) is ignored: acked, its
+        # seq would end the sim's waits for this stub; observed, it would be shown.
+        self._gate: StreamGate[None] = StreamGate()
+        self.off_stream = 0
+        self._log = ThrottledLog(logger)
         self.last_input_wall = time.monotonic()
         self._seq = 0
         self._closing = False
@@ -85,6 +92,15 @@ class VisionNode:
                         msg.source,
                         self.wrong_source,
                     )
+                return
+            if self._gate.admit(0, msg.seq, None)[0] is Verdict.HELD:
+                self.off_stream += 1
+                self._log.warning(
+                    "off_stream",
+                    "skipped a shape of seq %d, off the stream (%d so far)",
+                    msg.seq,
+                    self.off_stream,
+                )
                 return
             now_s = msg.stamp_ns * 1e-9
             self.stub.observe(now_s, msg.points)
@@ -111,7 +127,7 @@ class VisionNode:
     @property
     def bad_samples(self) -> int:
         """Samples skipped: undecodable, of another kind, or not from the sim."""
-        return self.bus.decode_errors + self.wrong_source
+        return self.bus.decode_errors + self.wrong_source + self.off_stream
 
     def status(self) -> str:
         """One line of counters for the log."""

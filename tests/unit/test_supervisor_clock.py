@@ -4,6 +4,7 @@ true shape up to it with the frames that ack counts, and hands on all that came 
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -292,3 +293,20 @@ def test_a_long_steps_patience_runs_from_when_its_tick_came_in_not_from_the_ack(
     c.indicators.put(indicators(10))
     t.join(DONE_S)
     assert out == [True] and clock.tick == 10 and clock.stalls == 0
+
+
+def test_forged_far_future_states_and_indicators_neither_end_a_step_nor_hold_it_up(cell: Fixture) -> None:
+    c, bus = cell
+    clock = intake(bus, vision=False)
+    c.tick(1)
+    forger = c.est  # any session: a forged sample looks like the sim's but for its seq
+    for a in ARMS:
+        forger.publisher(KEYS.arm_state(a)).put(dataclasses.replace(state(a, 1), seq=2**62))
+    forger.publisher(KEYS.estimator_indicators()).put(dataclasses.replace(indicators(1), seq=2**62))
+    t, out = step_in_thread(clock, Recorder())
+    t.join(STILL_WAITING_S)
+    assert t.is_alive()  # the forgeries did not end the step
+    c.tick(2)  # control: the real tick does, at once
+    t.join(DONE_S)
+    assert out == [True] and clock.tick == 2 and clock.stalls == 0
+    assert clock.ignored == 3

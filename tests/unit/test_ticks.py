@@ -52,14 +52,74 @@ def test_ticks_of_one_run_come_out_in_order_on_one_stream() -> None:
     assert {t.stream for t in ticks} == {0} and asm.stream == 0
 
 
-def test_one_sample_with_a_huge_seq_does_not_make_every_later_tick_stale() -> None:
-    asm = assembler()
+def test_one_sample_with_a_huge_seq_is_ignored_and_counted_and_the_stream_goes_on() -> None:
+    asm, control = assembler(), assembler()
     feed(asm, range(100))
-    assert asm.add_state(state(2**62, "left")) == []  # a lie: a new stream, waiting for its partner
+    feed(control, range(100))
+    assert asm.add_state(state(2**62, "left")) == []  # a lie: held aside, changes nothing
     ticks = feed(asm, range(100, 200))
-    assert [t.seq for t in ticks] == list(range(100, 200))  # back to the real stream at once
-    assert asm.stream == 2  # to the lie and back
-    assert asm.unmatched == 1  # the lie, which never found its partner
+    assert ticks == feed(control, range(100, 200))
+    assert [t.seq for t in ticks] == list(range(100, 200))
+    assert asm.stream == 0 and asm.outliers == 1
+    assert asm.unmatched == asm.stale == asm.gaps == 0
+
+
+def test_a_flood_of_forged_seqs_and_epochs_changes_neither_the_ticks_nor_the_core() -> None:
+    rng = np.random.default_rng(7)
+    asm, core = assembler(), ContactEstimator()
+    control, core0 = assembler(), ContactEstimator()
+    out, expected = [], []
+    for seq in range(2000):
+        for arm in ("left", "right"):
+            out += [step(core, t) for t in asm.add_state(state(seq, arm))]
+            expected += [step(core0, t) for t in control.add_state(state(seq, arm))]
+            for _ in range(3):  # forged: the right epoch with a far seq, or a made-up epoch
+                forged_epoch = EPOCH if rng.random() < 0.5 else int(rng.integers(1, 2**62))
+                forged_seq = int(rng.integers(seq + JUMP_TICKS + 1, 2**62))
+                arm_of = str(rng.choice(["left", "right"]))
+                forged = state(forged_seq, arm_of, epoch=forged_epoch, f_y_n=1e5)
+                out += [step(core, t) for t in asm.add_state(forged)]
+    assert out == expected and len(out) == 2000
+    assert asm.stream == 0 and core.restarts == 0
+    assert asm.outliers == 2000 * 2 * 3
+
+
+def test_a_jump_past_the_bound_is_taken_once_consistent_samples_confirm_it_without_a_restart() -> None:
+    asm = assembler()
+    feed(asm, range(10))
+    far = 10 + JUMP_TICKS + 5000  # the link came back after a long silence
+    assert feed(asm, [far]) == []  # held: one tick's two samples are not enough
+    ticks = feed(asm, [far + 1])
+    assert [t.seq for t in ticks] == [far, far + 1]  # the held ones are not lost
+    assert asm.stream == 0 and asm.outliers == 0
+
+
+def test_a_tick_that_lost_a_sample_is_given_up_as_soon_as_a_later_tick_is_whole() -> None:
+    asm = assembler()
+    feed(asm, range(10))
+    assert asm.add_state(state(10, "left")) == []  # its right sample is lost
+    assert asm.add_state(state(11, "left")) == []
+    ticks = asm.add_state(state(11, "right"))
+    assert [t.seq for t in ticks] == [11]  # at once, not after a window of ticks
+    assert asm.unmatched == 1 and asm.gaps == 1
+
+
+def test_a_sample_sent_one_place_late_still_completes_its_tick() -> None:
+    asm = assembler()
+    feed(asm, range(10))
+    out = []
+    for arm, seq in (("left", 10), ("left", 11), ("right", 10), ("right", 11)):  # right 10 swapped
+        out += asm.add_state(state(seq, arm))
+    assert [t.seq for t in out] == [10, 11] and asm.unmatched == 0
+
+
+def test_a_duplicated_sample_is_counted_and_skipped() -> None:
+    asm = assembler()
+    out = []
+    for arm in ("left", "left", "right", "right"):
+        out += asm.add_state(state(5, arm))
+    assert [t.seq for t in out] == [5]
+    assert asm.duplicates == 2 and asm.bad_samples == 0
 
 
 def test_a_restarted_sim_whose_seq_starts_again_from_0_is_a_new_stream() -> None:
