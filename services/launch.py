@@ -38,6 +38,7 @@ from typing import Any, TextIO
 from common.bus import BusConfig, Shutdown, ZenohBus
 from common.cli import EXIT_BAD_INPUT, EXIT_WRITE_FAILED, LOG_LEVELS
 from common.errors import ClipFixError, ConfigError
+from common.faults import FaultRates, add_fault_arguments, fault_rates
 from common.keys import Keys
 from common.messages import SupervisorStatus
 from services.processes import (
@@ -248,6 +249,7 @@ class Launcher:
             if a.no_estimation:
                 sim.append("--no-estimator")
         sim += sim_cpu_args(a.sim_cpu)
+        sim += fault_rates(a).argv()
         argv = {"sim": python_module("services.sim_server", *sim)}
         if not a.no_estimation:
             argv["estimator"] = python_module(
@@ -497,6 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"wall-clock limit of the whole run [s] (default: {DEFAULT_TIMEOUT_S:g})",
     )
     p.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, default="INFO")
+    add_fault_arguments(p)
     return p
 
 
@@ -511,6 +514,20 @@ def clock_of(args: argparse.Namespace) -> str:
     return str(args.clock or ("lockstep" if args.fast else "realtime"))
 
 
+def check_faults(faults: FaultRates, clock: str) -> None:
+    """Refuse faults the cell cannot run with.
+
+    Raises:
+        ConfigError: faults on the lock-step clock, whose supervisor waits for
+            every tick's states (``clipfix-experiment --live`` runs lossy trials
+            in lock-step: its commander replays the faults).
+    """
+    if faults.active and clock == "lockstep":
+        raise ConfigError(
+            "fault-drop", faults.drop, "fault injection needs the realtime or free clock here, not lockstep"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -521,6 +538,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.timeout_s > 0:
             raise ConfigError("timeout-s", args.timeout_s, "must be > 0")
         clock = clock_of(args)
+        check_faults(fault_rates(args), clock)
     except ClipFixError as exc:
         print(f"clipfix-launch: {exc}", file=sys.stderr)
         return EXIT_BAD_ARGS

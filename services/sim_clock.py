@@ -33,6 +33,7 @@ from common.clock import CLOCK_TOKEN_ROLE
 from common.errors import ConfigError
 from common.keys import Keys
 from common.messages import CLOCK_ROLES, VISION_CLOCK_ROLE, ClockAck, Indicators
+from common.throttle import ThrottledLog
 
 logger = logging.getLogger("clipfix.sim")
 
@@ -43,6 +44,10 @@ WAKE_S = 0.05  # longest wait between two looks at the stop flag and the patienc
 # inbox, to be drained): look again this soon [s].
 COMMANDS_POLL_S = 0.0002
 STALL_LOG_EVERY = 100  # a party's first stall is logged, then every this many
+# How far past the tick a follower's ack may reach: a supervisor acks up to the end of
+# its step, which a wait for a sim time makes seconds long; an ack past this cannot be
+# one (a forged seq) and is ignored, as indicators of a tick not yet published are [ticks].
+ACK_AHEAD_TICKS = 600_000
 
 
 @dataclass
@@ -102,6 +107,7 @@ class LockstepBarrier:
     ) -> None:
         check_parties(estimator, followers)
         self._cv = threading.Condition()
+        self._log = ThrottledLog(logger)
         self.parties: dict[str, Party] = {}
         if estimator:
             self.parties[ESTIMATOR] = Party(
@@ -113,6 +119,11 @@ class LockstepBarrier:
             self.parties[role] = Party(role, token, follower_patience_s, not vision, not vision)
         # Commands received by the sim, by commander: the sim's loop alone counts and reads them.
         self.received: Counter[str] = Counter()
+        # The tick whose indicators the next wait is for, when not that tick's own (a lossy
+        # bus: ``indicators_due``); -1: none. The sim's loop alone sets and reads it.
+        self._due: int | None = None
+        self._tick = 0  # the tick the sim waits at (acks and indicators are bounded by it)
+        self.refused = 0  # acks and indicators of ticks beyond any the sim could have sent
         self._decls: list[Declared] = []
         if estimator:
             # Inline: the indicators come after the estimator's events of the same tick on
@@ -131,12 +142,29 @@ class LockstepBarrier:
 
     # ------------------------------------------------------------ bus threads
     def _on_indicators(self, msg: Indicators) -> None:
+        # Never of a tick the sim has not published (the one after the last wait's, at
+        # most): one with a far-future seq would end every later wait for the estimator.
+        if msg.seq > self._tick + 1:
+            self._refuse("indicators", msg.seq)
+            return
         self._took(self.parties[ESTIMATOR], msg.seq, 0)
 
     def _on_ack(self, msg: ClockAck) -> None:
         party = self.parties.get(msg.role)
-        if party is not None:  # another role's ack on this role's key is no ack of it
-            self._took(party, msg.seq, msg.sent)
+        if party is None:  # another role's ack on this role's key is no ack of it
+            return
+        if msg.seq > self._tick + ACK_AHEAD_TICKS:
+            self._refuse(f"{msg.role} ack", msg.seq)
+            return
+        self._took(party, msg.seq, msg.sent)
+
+    def _refuse(self, what: str, seq: int) -> None:
+        with self._cv:
+            self.refused += 1
+            n = self.refused
+        self._log.warning(
+            what, "lock-step: ignored %s of tick %d at tick %d (%d ignored so far)", what, seq, self._tick, n
+        )
 
     def _took(self, party: Party, seq: int, sent: int) -> None:
         with self._cv:
@@ -187,6 +215,11 @@ class LockstepBarrier:
                     since = time.monotonic()
                 self._cv.wait(WAKE_S)
 
+    def indicators_due(self, tick: int | None) -> None:
+        """The next :meth:`wait` waits for the estimator's indicators of ``tick``, not its own;
+        None: not for the estimator at all (a lossy bus dropped or held this tick's states)."""
+        self._due = -1 if tick is None else tick
+
     def wait(
         self, tick: int, shape_seq: int | None, drain: Callable[[], None], stop: Callable[[], bool]
     ) -> None:
@@ -201,7 +234,14 @@ class LockstepBarrier:
             stop: a shutdown was requested.
         """
         t0 = time.monotonic()
-        waiting = [p for p in self.parties.values() if p.every_tick or shape_seq is not None]
+        due, self._due = (tick if self._due is None else self._due), None
+        with self._cv:
+            self._tick = tick
+        waiting = [
+            p
+            for p in self.parties.values()
+            if (p.every_tick or shape_seq is not None) and not (p.name == ESTIMATOR and due < 0)
+        ]
         while waiting:
             drain()
             with self._cv:
@@ -209,7 +249,7 @@ class LockstepBarrier:
                 pending: list[Party] = []
                 commands_due = False
                 for p in waiting:
-                    if p.done(tick, shape_seq, self.received[p.name]):
+                    if p.done(due if p.name == ESTIMATOR else tick, shape_seq, self.received[p.name]):
                         continue
                     if elapsed >= p.patience_s:
                         self._stall(p, tick, shape_seq)

@@ -42,6 +42,7 @@ from common.bus import (
 )
 from common.cli import CpuLatencyRequest, add_cpu_latency, add_log_level, freeze_gc, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
+from common.faults import FaultInjector, FaultRates, add_fault_arguments, fault_rates
 from common.keys import Keys
 from common.messages import (
     CLOCK_ROLES,
@@ -195,6 +196,11 @@ class SimServer:
             then blocks rather than drops: a lost sample would change the run.
         followers: lock-step followers' roles (``CLOCK_ROLES``).
         estimator: lock-step waits for the estimator (False: a cell without one).
+        faults: drop, duplicate and reorder this share of the arm states it
+            publishes (``common.faults``; the first tick always goes out whole,
+            so every reader starts with each arm's state). In lock-step a tick
+            waits only for the estimator's indicators of the newest tick whose
+            states have all gone out, never for one whose states were dropped.
 
     Raises:
         ConfigError: ``truth_hz`` or ``shape_hz`` is out of range (see :func:`every_ticks`),
@@ -216,6 +222,7 @@ class SimServer:
         lockstep: bool = False,
         followers: tuple[str, ...] = (),
         estimator: bool = True,
+        faults: FaultRates | None = None,
     ) -> None:
         if pacing not in PACINGS:
             raise ConfigError("pacing", pacing, f"must be one of {', '.join(PACINGS)}")
@@ -247,19 +254,27 @@ class SimServer:
         self._contacts: ClipContacts | None = None  # the truth window's so far
         # Latest-value topic: batched (not express), droppable as a camera frame is.
         self._pub_shape = bus.publisher(keys.sim_shape(), drop=drop) if self._shape_every else None
-        self._pub_status = bus.publisher(keys.sim_status(), drop=False)
+        # Droppable, so it never blocks the loop: a flood of refused commands costs
+        # their reports under congestion, never a tick.
+        self._pub_status = bus.publisher(keys.sim_status(), drop=True)
         # Typed inboxes: a payload of another kind is counted as a bad sample
-        # and skipped by the bus, like any payload that fails to decode.
+        # and skipped by the bus, like any payload that fails to decode. Bounded
+        # rings: a flood drops the oldest (counted in the stats), and never blocks
+        # the network thread, as a full FIFO would (and every key behind it).
         self._cmd_in = {
-            a: bus.queue(keys.arm_command(a), maxlen=INBOX_DEPTH, keep_latest=False, expect=MPCommand)
+            a: bus.queue(keys.arm_command(a), maxlen=INBOX_DEPTH, keep_latest=True, expect=MPCommand)
             for a in self.arms
         }
         self._grip_in = {
-            a: bus.queue(
-                keys.gripper_command(a), maxlen=INBOX_DEPTH, keep_latest=False, expect=GripperCommand
-            )
+            a: bus.queue(keys.gripper_command(a), maxlen=INBOX_DEPTH, keep_latest=True, expect=GripperCommand)
             for a in self.arms
         }
+        self.faults = faults if faults is not None and faults.active else None
+        self._injector: FaultInjector[ArmState] | None = (
+            FaultInjector(self.faults) if self.faults is not None else None
+        )
+        self._sent_arms: dict[int, set[str]] = {}  # with faults: the arms of each recent tick sent
+        self._complete = 0  # with faults: the newest tick whose states have all gone out
         # The estimator's events fire the armed set-points (reflexes): only those of
         # the detectors a reflex waits on, each detector's on its own key.
         self._events_in: dict[str, Inbox[ContactEvent]] = {}
@@ -493,8 +508,9 @@ class SimServer:
         return shape_seq
 
     def _publish_states(self, snaps: dict[str, ArmSnapshot], stamp: int, seq: int) -> None:
+        states = []
         for arm, s in snaps.items():
-            self._pub_state[arm].put(
+            states.append(
                 ArmState.from_arrays(
                     stamp_ns=stamp,
                     seq=seq,
@@ -513,6 +529,53 @@ class SimServer:
                     wall_ns=time.monotonic_ns(),
                 )
             )
+        if self._injector is not None and seq > 1:
+            # by arm name: the order a reader that replays the faults feeds them in
+            states = self._injector.feed(sorted(states, key=lambda m: m.arm))
+            self._note_sent(states, seq)
+        for m in states:
+            self._pub_state[m.arm].put(m)
+
+    def _note_sent(self, states: list[ArmState], seq: int) -> None:
+        """With faults: which ticks are whole now; in lock-step, whose indicators this tick waits for."""
+        for m in states:
+            self._sent_arms.setdefault(m.seq, set()).add(m.arm)
+        for q in [q for q in self._sent_arms if q < seq - 1]:  # a held sample is one tick late at most
+            del self._sent_arms[q]
+        newest = max((q for q, arms in self._sent_arms.items() if len(arms) == len(self.arms)), default=0)
+        fresh = newest > self._complete
+        self._complete = max(self._complete, newest)
+        if self._barrier is not None:
+            # The estimator emits each whole tick at once (``services.ticks``): wait for the
+            # newest new one, or for nothing when this tick's states were dropped or held.
+            self._barrier.indicators_due(newest if fresh else None)
+
+    def fault_counts(self) -> dict[str, int]:
+        """Arm states dropped, duplicated and reordered on purpose so far (zeros without faults)."""
+        i = self._injector
+        return {
+            "dropped": i.dropped if i else 0,
+            "duplicated": i.duplicated if i else 0,
+            "reordered": i.reordered if i else 0,
+        }
+
+    def _counts(self) -> str:
+        """The stats line's counts of what was lost on purpose or to a flood (empty when nothing)."""
+        text = f" inbox_dropped={n}" if (n := self.inbox_drops()) else ""
+        text += f" bad_payloads={n}" if (n := self.bus.decode_errors) else ""
+        if self._barrier is not None and self._barrier.refused:
+            text += f" clock_refused={self._barrier.refused}"
+        if self._injector is not None:
+            text += " faults " + " ".join(f"{k}={v}" for k, v in self.fault_counts().items())
+        return text
+
+    def inbox_drops(self) -> int:
+        """Commands, gripper commands and events the full inboxes dropped, oldest first."""
+        return sum(
+            inbox.dropped
+            for inboxes in (self._cmd_in, self._grip_in, self._events_in)
+            for inbox in inboxes.values()
+        )
 
     def _publish_views(self, stamp: int, seq: int) -> int | None:
         """The truth window and the true shape of tick ``seq``, when due; the shape's seq or None."""
@@ -609,6 +672,7 @@ class SimServer:
                 # Cheap on purpose: percentiles over the window would cost a tick.
                 rtf = self.runner.time_s / max(done - self._wall0, 1e-9)
                 stalls = f" lockstep_stalls={self.lockstep_stalls}" if self._barrier is not None else ""
+                stalls += self._counts()
                 self.status("info", "stats", f"ticks={self._n} rtf={rtf:.2f} late={self._late}{stalls}")
                 self._defer_senders()  # zenoh starts them with its first link
                 last_status = done
@@ -662,7 +726,7 @@ class SimServer:
         if detector not in self._events_in:
             key = self.keys.estimator_reflex(detector)
             self._events_in[detector] = self.bus.queue(
-                key, maxlen=INBOX_DEPTH, keep_latest=False, expect=ContactEvent
+                key, maxlen=INBOX_DEPTH, keep_latest=True, expect=ContactEvent
             )
 
     def _defer_senders(self) -> None:
@@ -753,6 +817,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="lock-step without an estimator (a baseline cell): ticks wait for the followers alone",
     )
+    add_fault_arguments(p)
     p.add_argument("--duration-s", type=float, default=None, help="stop after this much simulated time")
     p.add_argument(
         "--truth-hz",
@@ -826,10 +891,13 @@ def main(argv: list[str] | None = None) -> int:
         cpu_latency = CpuLatencyRequest(args.cpu_latency_us)
         followers = tuple(args.follow)
         check_clock(args.clock, followers, not args.no_estimator)
+        faults = fault_rates(args)
     except ClipFixError as exc:
         return refuse("clipfix-sim", exc)
     logger.info("scene %s: %s", scene.name, scene)
     robot_seed = args.seed if args.robot_seed is None else args.robot_seed
+    if faults.active:
+        logger.warning("fault injection on the arm states: %s", faults)
     logger.info("seeds: sensor noise %d, robots' fixed errors %d", args.seed, robot_seed)
     logger.info(
         "bus %s, cell %s, clock %s%s, truth %g Hz, shape %g Hz",
@@ -857,6 +925,7 @@ def main(argv: list[str] | None = None) -> int:
             rt_priority=args.rt_priority,
             shape_hz=args.shape_hz,
             pacing=args.pacing,
+            faults=faults,
         )
         bus.declare_alive(keys.alive(SIM_ROLE, "sim"))
         try:
@@ -870,6 +939,8 @@ def main(argv: list[str] | None = None) -> int:
             st.real_time_factor,
             st.late_ticks,
         )
+        if counts := server._counts():
+            logger.info("lost on purpose or to floods:%s", counts)
     return 0
 
 

@@ -10,9 +10,12 @@ PNG per table. Finished trials are kept: ``--resume`` runs only the missing
 ones. ``table1|table2 --live`` runs each trial (``--cells`` picks table cells)
 in-process and again through a sim and an estimator process on zenoh
 (``services.experiment.live``), and reports whether the estimator process
-judged it identically. Exit codes: 0 done (with ``--live``: every trial
-identical), 2 bad arguments, 3 a live trial differed or failed, 4 a result
-could not be written.
+judged it identically; with ``--fault-drop/--fault-dup/--fault-reorder`` the
+sim's arm states go over a lossy bus on purpose (``common.faults``), and the
+live run's detection successes are measured against the in-process ones
+(``summary.successes``) instead. Exit codes: 0 done (with ``--live``: every
+trial identical, or with faults every trial run), 2 bad arguments, 3 a live
+trial differed or failed, 4 a result could not be written.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from typing import Any
 
 from common.cli import EXIT_WRITE_FAILED
 from common.errors import ConfigError
+from common.faults import add_fault_arguments, fault_rates
 from common.files import WriteFailed, write_json, write_text
 from services.core.estimator import DETECTORS, EstimatorConfig
 from services.core.scoring import describe
@@ -226,6 +230,7 @@ def cmd_live(args: argparse.Namespace, table: str) -> bool:
 
     p = protocol_of(args)
     live.check_protocol(p)
+    faults = fault_rates(args)
     settings = chosen_settings(table, args.profile, args.cells)
     out = Path(args.out)
     root = out / "live" / "trials"
@@ -235,7 +240,8 @@ def cmd_live(args: argparse.Namespace, table: str) -> bool:
     for s in settings:
         for k in range(args.trials):
             kept = _load_json(root / s.key / f"{k:03d}.json") if args.resume else None
-            if kept is not None and kept.get("protocol_id") == pid:
+            same_faults = kept is not None and kept.get("faults") == live.faults_of(faults)
+            if kept is not None and kept.get("protocol_id") == pid and same_faults:
                 rows[(s.key, k)] = kept
             else:
                 jobs.append((s, k, args.seed, p))
@@ -246,7 +252,7 @@ def cmd_live(args: argparse.Namespace, table: str) -> bool:
     bar = _progress(len(rows) + len(jobs), len(rows), f"table {table} live")
     try:
         with ProcessPoolExecutor(max_workers=workers, initializer=_die_with_parent) as pool:
-            pending = {pool.submit(live.run_compared, j) for j in jobs}
+            pending = {pool.submit(live.run_compared, j, faults) for j in jobs}
             while pending:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for fut in finished:
@@ -268,16 +274,41 @@ def cmd_live(args: argparse.Namespace, table: str) -> bool:
         "clipfix-estimator, on loopback zenoh; the commander in this process"
     )
     header["workers"] = workers
+    if faults.active:
+        header["faults on the sim's arm states"] = (
+            f"drop {faults.drop:g}, dup {faults.dup:g}, reorder {faults.reorder:g}, seed {faults.seed}"
+        )
     header["wall time of this run"] = f"{time.perf_counter() - t0:.0f} s for {len(jobs)} trials run"
     md = compare.to_markdown(ordered, header)
     write_text(out / f"{name}_live.md", md)
     summary = {
         "trials": len(ordered),
         **{f"identical_{k}": sum(r["identical"][k] for r in ordered) for k in compare.VERDICTS},
+        "successes": successes(ordered),
     }
     write_json(out / f"{name}_live.json", {"header": header, "summary": summary, "trials": ordered})
     print(md)
-    return summary["identical_events"] == len(ordered) and all("error" not in r for r in ordered)
+    print(json.dumps({"successes": summary["successes"]}))
+    ok = all("error" not in r for r in ordered)
+    # With faults the live run differs on purpose: it is measured (``successes``), not compared.
+    return ok and (faults.active or summary["identical_events"] == len(ordered))
+
+
+def successes(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, int]]]:
+    """Per run (in-process, live), detector and rule: how many trials detected with success.
+
+    A live trial that failed counts as no success.
+    """
+    out: dict[str, dict[str, dict[str, int]]] = {}
+    for run in ("in_process", "live"):
+        count: dict[str, dict[str, int]] = {}
+        for r in rows:
+            for d, rules in (r["verdicts"][run] or {}).items():
+                for rule, ok in rules.items():
+                    count.setdefault(d, {}).setdefault(rule, 0)
+                    count[d][rule] += int(ok)
+        out[run] = count
+    return out
 
 
 def _load_json(path: Path) -> dict[str, Any] | None:
@@ -480,6 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY",
         help="with --live: only this table cell, e.g. I-linear-P1 (repeatable; default: every cell)",
     )
+    add_fault_arguments(p)
     return p
 
 
@@ -495,6 +527,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.cells and not args.live:
         print("clipfix-experiment: --cells picks the cells of a --live run", file=sys.stderr)
+        return 2
+    if not args.live and (args.fault_drop or args.fault_dup or args.fault_reorder):
+        print("clipfix-experiment: --fault-* act on the sim process of a --live run", file=sys.stderr)
         return 2
     try:
         if args.live:

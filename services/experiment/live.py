@@ -17,6 +17,13 @@ run of the same trial (``services.experiment.compare``).
 One sim and one estimator per trial: the sim has no way to start a trial
 over, and a fresh estimator is what the in-process run feeds.
 
+With fault rates (``--fault-drop`` etc., ``common.faults``) the sim drops,
+duplicates and reorders that share of the arm states it publishes, for the
+estimator and this commander alike. The commander replays the same faults
+(same rates, same seed, the same samples fed) to know which states of a tick
+come, waits for exactly those, and acts on the newest state of each arm it
+has: a lossy link as a commander sees it, never a wait for a dropped sample.
+
 The first MP (stretch) applies at the first tick, before anything is seen:
 its set-points go to the sim before the estimator (whose liveliness the sim's
 first tick waits for) is started, and the first tick's state proves that they
@@ -33,7 +40,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -42,8 +49,17 @@ import numpy as np
 from common.bus import BusConfig, ZenohBus
 from common.clock import ClockFollower
 from common.errors import ClipFixError, ConfigError
+from common.faults import FaultInjector, FaultRates
 from common.keys import Keys
-from common.messages import ArmState, ClipTruth, ContactEvent, Indicators, Message, MPContext
+from common.messages import (
+    ArmState,
+    ClipTruth,
+    ContactEvent,
+    EstimatorStatus,
+    Indicators,
+    Message,
+    MPContext,
+)
 from common.primitives import ARMS, FixtureFrame, object_coords
 from services.core.estimator import ContactEstimator, EstimatorConfig
 from services.estimator import ROLE as ESTIMATOR_ROLE
@@ -86,6 +102,7 @@ class LiveRun:
     record: TrialRecord
     judgement: compare.Judgement
     wall_s: float
+    estimator_status: EstimatorStatus | None = None  # its last: the arm states it counted lost
 
 
 class BusCommander:
@@ -95,10 +112,16 @@ class BusCommander:
         bus: a bus connected to the trial's sim.
         keys: the trial's cell.
         plan: the trial.
+        faults: the faults the sim injects into its arm states (replayed here).
     """
 
-    def __init__(self, bus: ZenohBus, keys: Keys, plan: TrialPlan) -> None:
+    def __init__(self, bus: ZenohBus, keys: Keys, plan: TrialPlan, faults: FaultRates | None = None) -> None:
         self.bus = bus
+        self._faults: FaultInjector[tuple[str, int]] | None = (
+            FaultInjector(faults) if faults is not None and faults.active else None
+        )
+        self._held: dict[str, ArmState] = {}  # with faults: the newest state of each arm so far
+        self.estimator_status: EstimatorStatus | None = None  # its newest: what it counted lost
         self.keys = keys
         sc = plan.scene.at_fixture(plan.spec.fixture)
         fx = sc.fixture(plan.spec.fixture)
@@ -116,6 +139,7 @@ class BusCommander:
             bus.subscribe(keys.sim_truth(), self._ticks.put, expect=ClipTruth),
             bus.subscribe(keys.estimator_events(), self._on_event, expect=ContactEvent),
             bus.subscribe(keys.estimator_indicators(), self._on_indicators, expect=Indicators),
+            bus.subscribe(keys.estimator_status(), self._on_estimator_status, expect=EstimatorStatus),
         ]
         self._ctx = bus.publisher(keys.supervisor_context(), express=True, drop=False)
         self._cmd = {a: bus.publisher(keys.arm_command(a), express=True, drop=False) for a in ARMS}
@@ -129,6 +153,11 @@ class BusCommander:
     def _on_event(self, m: ContactEvent) -> None:
         with self._lock:
             self.events.append(m)
+
+    def _on_estimator_status(self, m: EstimatorStatus) -> None:
+        with self._lock:
+            if self.estimator_status is None or m.seq > self.estimator_status.seq:
+                self.estimator_status = m
 
     def _on_indicators(self, m: Indicators) -> None:
         with self._lock:
@@ -172,7 +201,7 @@ class BusCommander:
             mp_ids = {s.mp_id for s in states.values()}
             if n == 1 and mp_ids != {o.mp_id for o in self._first[-1:]}:
                 raise LiveError(f"the first tick ran under mp_id {sorted(mp_ids)}, not the first MP's")
-            stamp = states[ARMS[0]].stamp_ns
+            stamp = truth.stamp_ns  # tick n's (a state may be older on a lossy bus)
             self.tick_of_stamp[stamp] = n
             self._record(script.phase, states, truth)
             ci = truth.clips.index(self.fixture)
@@ -232,7 +261,14 @@ class BusCommander:
         return sent
 
     def _take_tick(self, n: int, children: list[Child]) -> tuple[dict[str, ArmState], ClipTruth]:
-        """Tick ``n``'s arm states and truth; the sim sends nothing newer before this commander acks."""
+        """Tick ``n``'s arm states and truth; the sim sends nothing newer before this commander acks.
+
+        With faults: the states of tick ``n`` the sim sends (the replayed faults
+        say which, a late one of ``n - 1`` among them), and per arm the newest
+        state so far.
+        """
+        if self._faults is not None and n > 1:
+            return self._take_lossy_tick(n, children)
         states: dict[str, ArmState] = {}
         truth: ClipTruth | None = None
         deadline = time.monotonic() + TICK_TIMEOUT_S
@@ -254,14 +290,41 @@ class BusCommander:
                 states[m.arm] = m
             elif isinstance(m, ClipTruth):
                 truth = m
+        self._held = dict(states)
         return states, truth
+
+    def _take_lossy_tick(self, n: int, children: list[Child]) -> tuple[dict[str, ArmState], ClipTruth]:
+        assert self._faults is not None
+        due = len(self._faults.feed([(arm, n) for arm in sorted(ARMS)]))
+        truth: ClipTruth | None = None
+        deadline = time.monotonic() + TICK_TIMEOUT_S
+        while due > 0 or truth is None:
+            try:
+                m = self._ticks.get(timeout=POLL_S)
+            except queue.Empty:
+                _check(children)
+                if time.monotonic() > deadline:
+                    raise LiveError(
+                        f"no truth and {due} more arm states of tick {n} within {TICK_TIMEOUT_S:g} s"
+                    ) from None
+                continue
+            if m.seq > n:
+                raise LiveError(f"the sim went on to tick {m.seq} without the commander's ack of {n}")
+            if isinstance(m, ArmState):
+                due -= 1
+                old = self._held.get(m.arm)
+                if old is None or m.seq > old.seq:
+                    self._held[m.arm] = m
+            elif isinstance(m, ClipTruth):
+                truth = m
+        return dict(self._held), truth
 
     def _record(self, phase: int, states: dict[str, ArmState], truth: ClipTruth) -> None:
         ci = truth.clips.index(self.fixture)
         hands = [object_coords(self.frame, s.O_T_EE[12:15]) for s in states.values()]
         self.rows.append(
             (
-                states[ARMS[0]].stamp_ns * 1e-9,
+                truth.stamp_ns * 1e-9,
                 phase,
                 float(truth.resist_y_n[ci]),
                 float(truth.touching_opening[ci]),
@@ -324,8 +387,9 @@ def _check(children: list[Child]) -> None:
 _cells = itertools.count()  # each trial of this process on a cell of its own
 
 
-def run_live(plan: TrialPlan, workdir: Path) -> LiveRun:
-    """Run ``plan`` through a fresh sim and estimator process (see the module docstring).
+def run_live(plan: TrialPlan, workdir: Path, faults: FaultRates | None = None) -> LiveRun:
+    """Run ``plan`` through a fresh sim and estimator process (see the module docstring),
+    with ``faults`` injected into the sim's arm states.
 
     Raises:
         LiveError: a process died or never came up, or the lock-step clock slipped.
@@ -340,7 +404,7 @@ def run_live(plan: TrialPlan, workdir: Path) -> LiveRun:
         "--start-fixture", plan.spec.fixture, "--seed", str(plan.spec.seed),
         "--robot-seed", str(plan.spec.seed if plan.spec.robot_seed is None else plan.spec.robot_seed),
         "--clock", "lockstep", "--follow", COMMANDER, "--truth-hz", f"{TRUTH_HZ:g}", "--shape-hz", "0",
-        "--log-level", "warning",
+        "--log-level", "warning", *(faults.argv() if faults is not None else []),
     )  # fmt: skip
     children = [spawn("sim", sim_argv, echo=None)]
     try:
@@ -349,7 +413,7 @@ def run_live(plan: TrialPlan, workdir: Path) -> LiveRun:
             if not bus.wait_alive(sim_alive, START_TIMEOUT_S, until=lambda: not children[0].alive()):
                 _check(children)
                 raise LiveError(f"the sim never declared {sim_alive}")
-            commander = BusCommander(bus, keys, plan)
+            commander = BusCommander(bus, keys, plan, faults)
             try:
                 commander.send_first(children)
                 est_argv = python_module(
@@ -368,11 +432,11 @@ def run_live(plan: TrialPlan, workdir: Path) -> LiveRun:
     record = commander.record()
     events, indicators = commander.published()
     judgement = compare.of_messages(events, indicators, commander.tick_of_stamp, len(record.t_s))
-    return LiveRun(record, judgement, time.perf_counter() - t0)
+    return LiveRun(record, judgement, time.perf_counter() - t0, commander.estimator_status)
 
 
-def run_compared(job: Job) -> dict[str, Any]:
-    """One trial in-process and live, and how they compare (JSON-able)."""
+def run_compared(job: Job, faults: FaultRates | None = None) -> dict[str, Any]:
+    """One trial in-process and live (with ``faults`` on its arm states), and how they compare (JSON-able)."""
     plan = plan_of(job)
     t0 = time.perf_counter()
     in_result, _cols, r = run_in_process(job)
@@ -384,10 +448,11 @@ def run_compared(job: Job) -> dict[str, Any]:
         "trial": plan.k,
         "trial_seed": plan.trial_seed,
         "protocol_id": in_result["protocol_id"],
+        "faults": faults_of(faults),
     }
     try:
         with tempfile.TemporaryDirectory(prefix="clipfix-live-") as tmp:
-            run = run_live(plan, Path(tmp))
+            run = run_live(plan, Path(tmp), faults)
     except LiveError as exc:
         wall = {"in_process": round(in_wall, 2), "live": round(time.perf_counter() - t1, 2)}
         return {**head, **compare.failed(in_process, in_result, str(exc)), "wall_s": wall}
@@ -397,7 +462,21 @@ def run_compared(job: Job) -> dict[str, Any]:
         **compare.compare(in_process, run.judgement, in_result, live),
         "wall_s": {"in_process": round(in_wall, 2), "live": round(run.wall_s, 2)},
         "live_result": live,
+        "estimator_counted": counted(run.estimator_status),
     }
+
+
+def counted(st: EstimatorStatus | None) -> dict[str, int] | None:
+    """What the estimator process counted lost or off the stream, from its last status."""
+    if st is None:
+        return None
+    names = ("ticks", "gaps", "unmatched", "duplicates", "stale", "outliers", "bad_samples", "restarts")
+    return {n: int(getattr(st, n)) for n in names}
+
+
+def faults_of(faults: FaultRates | None) -> dict[str, Any] | None:
+    """The fault rates as a trial's row keeps them (None: no faults)."""
+    return asdict(faults) if faults is not None and faults.active else None
 
 
 def check_protocol(p: Protocol) -> None:
