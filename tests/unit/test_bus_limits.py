@@ -67,7 +67,7 @@ def test_a_payload_over_its_cap_is_refused_unread_and_counted(pair, monkeypatch)
 
     def spy(data: bytes, *args: object) -> object:
         decoded.append(data)
-        return real_decode(data, *args)  # type: ignore[arg-type]
+        return real_decode(data, *args)
 
     monkeypatch.setattr(common.bus, "decode", spy)
     got: list[ArmState] = []

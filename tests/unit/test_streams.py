@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from common.errors import ConfigError
 from common.streams import ADOPT_SAMPLES, JUMP_TICKS, REWIND_TICKS, StreamGate, Verdict
@@ -79,37 +81,29 @@ def test_bounds_below_1_are_refused(name: str) -> None:
         StreamGate(**{name: 0})
 
 
-try:
-    from hypothesis import given, settings
-    from hypothesis import strategies as st
-except ImportError:  # pragma: no cover - hypothesis is in the test extras
-    given = None
-
-if given is not None:
-
-    @settings(max_examples=200, deadline=None)
-    @given(
-        forged=st.lists(
-            st.tuples(
-                st.integers(0, 399),  # after which real sample it comes
-                st.integers(1, 2**62),  # its epoch
-                st.integers(0, 2**63 - 1),  # its seq
-            ),
-            max_size=60,
-        )
+@settings(max_examples=200, deadline=None)
+@given(
+    forged=st.lists(
+        st.tuples(
+            st.integers(0, 399),  # after which real sample it comes
+            st.integers(1, 2**62),  # its epoch
+            st.integers(0, 2**63 - 1),  # its seq
+        ),
+        max_size=60,
     )
-    def test_forged_samples_that_agree_on_nothing_never_take_a_real_sample_s_place(
-        forged: list[tuple[int, int, int]],
-    ) -> None:
-        # A forged sample is off the stream (another epoch, or far from its seqs); forgeries
-        # differ from each other in epoch, so no ADOPT_SAMPLES of them agree.
-        by_slot: dict[int, list[tuple[int, int]]] = {}
-        for i, (slot, epoch, seq) in enumerate(forged):
-            epoch = EPOCH + 1 + i  # pairwise distinct, never the stream's
-            by_slot.setdefault(slot, []).append((epoch, seq))
-        gate: StreamGate[int] = StreamGate()
-        for seq in range(400):
-            assert gate.admit(EPOCH, seq, seq) == (Verdict.TAKEN, [(seq, seq)])
-            for epoch, fseq in by_slot.get(seq, []):
-                assert gate.admit(epoch, fseq, -1)[0] is Verdict.HELD
-        assert gate.epoch == EPOCH and gate.newest == 399 and gate.outliers == len(forged)
+)
+def test_forged_samples_that_agree_on_nothing_never_take_a_real_sample_s_place(
+    forged: list[tuple[int, int, int]],
+) -> None:
+    # A forged sample is off the stream (another epoch, or far from its seqs); forgeries
+    # differ from each other in epoch, so no ADOPT_SAMPLES of them agree.
+    by_slot: dict[int, list[tuple[int, int]]] = {}
+    for i, (slot, epoch, seq) in enumerate(forged):
+        epoch = EPOCH + 1 + i  # pairwise distinct, never the stream's
+        by_slot.setdefault(slot, []).append((epoch, seq))
+    gate: StreamGate[int] = StreamGate()
+    for seq in range(400):
+        assert gate.admit(EPOCH, seq, seq) == (Verdict.TAKEN, [(seq, seq)])
+        for epoch, fseq in by_slot.get(seq, []):
+            assert gate.admit(epoch, fseq, -1)[0] is Verdict.HELD
+    assert gate.epoch == EPOCH and gate.newest == 399 and gate.outliers == len(forged)
