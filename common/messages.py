@@ -917,8 +917,9 @@ class SupervisorStatus(Message):
 # The largest payload a receiver decodes, per kind [bytes]: checked on the raw bytes
 # before msgpack or numpy look at them (``common.bus``), so a 10 MB array costs a
 # length test, not a conversion on a network thread. Each is a wide margin over the
-# largest real message of its kind (an ArmState is ~0.9 KB, a ContactEvent of a long
-# attempt ~2 KB, the sim's cable shape ~3 KB, a truth window of 16 clips ~1 KB), and
+# largest real message of its kind (an ArmState is 0.7 KB, a ContactEvent of a long
+# attempt ~2 KB, the sim's cable shape of 33 points 1 KB, a truth window of 16 clips
+# ~1 KB), and
 # well under what a bug or an attacker would need to hurt.
 MAX_PAYLOAD_BYTES: dict[str, int] = {
     "arm_state": 4 * 1024,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from common.errors import ConfigError
-from common.faults import FaultInjector, FaultRates
+from common.faults import FaultInjector, FaultRates, fault_rates
 
 SAMPLES = 20_000
 SHARE_TOL = 0.01  # a share measured over SAMPLES draws, against the rate asked for [-]
@@ -57,9 +57,28 @@ def test_rates_out_of_range_are_refused(kwargs: dict[str, float]) -> None:
 
 
 def test_the_flags_of_the_rates_read_back_equal() -> None:
-    from common.faults import fault_rates
     from services.sim_server import build_parser
 
     rates = FaultRates(drop=0.05, dup=0.01, reorder=0.02, seed=3)
     assert fault_rates(build_parser().parse_args(rates.argv())) == rates
     assert FaultRates().argv() == []
+
+
+def test_the_launcher_passes_faults_to_the_sim_off_the_lockstep_clock_and_refuses_them_on_it() -> None:
+    from services.launch import build_parser as launch_parser
+    from services.launch import check_faults
+
+    rates = FaultRates(drop=0.05, seed=2)
+    check_faults(rates, "realtime")
+    check_faults(FaultRates(), "lockstep")  # control: no faults, any clock
+    with pytest.raises(ConfigError, match="lockstep"):
+        check_faults(rates, "lockstep")
+    args = launch_parser().parse_args(["--fault-drop", "0.05", "--fault-seed", "2"])
+    assert fault_rates(args) == rates
+
+
+def test_the_experiment_refuses_faults_without_live(capsys: pytest.CaptureFixture[str]) -> None:
+    from services.experiment.cli import main
+
+    assert main(["table1", "--fault-drop", "0.05"]) == 2
+    assert "--live" in capsys.readouterr().err
