@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import msgpack  # only to forge a payload; the project encodes via common.messages
 import numpy as np
 import pytest
@@ -73,4 +75,29 @@ def test_an_absurd_force_on_the_wire_is_a_bad_sample_and_the_indicators_stay_fin
     status = node.publish_status()
     assert status.bad_samples == 1
     assert all(np.isfinite(m.f_c_n) for m in got) and got[-1].seq == 99
+    node.close()
+
+
+def test_a_lossy_stream_s_gaps_duplicates_and_forged_seqs_are_counted_in_the_status_and_logged(
+    cell: tuple[InMemoryBus, EstimatorNode, list[Indicators]], caplog: pytest.LogCaptureFixture
+) -> None:
+    bus, node, got = cell
+    pubs = {a: bus.publisher(KEYS.arm_state(a)) for a in ("left", "right")}
+    for seq in range(100):
+        if seq % 10 == 5:
+            pubs["left"].put(state(seq, "left", EPOCH))  # its right sample is lost
+            continue
+        for arm, pub in pubs.items():
+            pub.put(state(seq, arm, EPOCH))
+        if seq % 10 == 7:
+            pubs["right"].put(state(seq, "right", EPOCH))  # sent twice
+    forged = dataclasses.replace(state(1, "left", EPOCH), seq=2**62)
+    pubs["left"].put(forged)  # held aside, changes nothing
+    publish(bus, range(100, 110), EPOCH)
+    with caplog.at_level("WARNING", logger="clipfix.estimator"):
+        status = node.publish_status()
+    assert (status.gaps, status.unmatched, status.duplicates, status.outliers) == (10, 10, 10, 1)
+    assert status.restarts == 0 and len(got) == 100
+    assert "gaps=10" in status.message and "outliers=1" in status.message
+    assert any("lost or repeated" in r.getMessage() for r in caplog.records)
     node.close()
