@@ -8,6 +8,8 @@ from collections.abc import Iterator
 import msgpack
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import common.bus
 from common.bus import BusConfig, InMemoryBus, InMemoryNetwork, ZenohBus
@@ -127,3 +129,22 @@ def test_a_zenoh_ring_recv_wakes_on_arrival(zenoh_pair) -> None:
     pub.put(status("x"))
     got = inbox.recv(timeout_s=5.0)
     assert got is not None and got.code == "x" and inbox.dropped == 0
+
+
+KIND_BY_NAME = message_kinds()
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    kind=st.sampled_from(sorted(KIND_BY_NAME)),
+    extra=st.integers(1, 512),
+    fill=st.binary(min_size=1, max_size=16),
+)
+def test_any_payload_over_its_kind_s_cap_is_refused_unread(kind: str, extra: int, fill: bytes) -> None:
+    cls = KIND_BY_NAME[kind]
+    payload = (fill * (max_payload_bytes(cls) // len(fill) + extra))[: max_payload_bytes(cls) + extra]
+    with InMemoryBus() as bus:
+        got: list[object] = []
+        bus.subscribe(KEYS.sim_status(), got.append, expect=cls)
+        bus.put_raw(KEYS.sim_status(), payload)
+        assert got == [] and bus.decode_errors == bus.oversized == 1
