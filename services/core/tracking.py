@@ -5,7 +5,10 @@ along; the follower holds the cable only while a clip is fixed. Moving on from
 fixture k (its clip now holds the cable) to fixture k+1:
 
 1. the follower opens its gripper and lifts ``lift_m`` clear of the clips;
-2. the master rises ``rise_m`` where it is, travels to ``standoff_m`` in
+2. the master rises ``rise_m`` where it is (25 mm: the clips stand 8-9 mm
+   above their throat, which may sit 10 mm above its design height; at 10 mm
+   the master's finger met P3's roof on the Table III board and pressed it
+   with 126 N), travels to ``standoff_m`` in
    front of fixture k+1, ``overshoot_m`` beyond ``+span/2`` along its cable
    axis, and comes to the approach pose at ``+span/2``; the cable slides
    through the clips already fixed behind it. It does not back off in front
@@ -51,7 +54,7 @@ class TrackingConfig:
     span_m: float = 0.12
     approach_m: float = 0.02
     standoff_m: float = 0.025
-    rise_m: float = 0.01
+    rise_m: float = 0.025
     lift_m: float = 0.03
     overshoot_m: float = 0.0
     hand_gap_m: float = 0.06
