@@ -5,6 +5,7 @@ Layout (``<cell>`` isolates one robot cell, so two cells can share a network)::
     clipfix/<cell>/arm/<arm>/state          ArmState, sim -> all          (1 kHz)
     clipfix/<cell>/arm/<arm>/command        MPCommand, supervisor -> sim
     clipfix/<cell>/arm/<arm>/gripper        GripperCommand, supervisor -> sim
+    clipfix/<cell>/arm/<arm>/renew          SetpointRenewal, supervisor -> sim
     clipfix/<cell>/sim/truth                ClipTruth (evaluation only)
     clipfix/<cell>/sim/shape                CableShape, the true cable (vision's input)
     clipfix/<cell>/sim/status               SimStatus
@@ -78,6 +79,10 @@ class Keys:
     def gripper_command(self, arm: str) -> str:
         """GripperCommand for one arm."""
         return self._key("arm", _segment("arm", arm), "gripper")
+
+    def arm_renew(self, arm: str) -> str:
+        """SetpointRenewal for one arm: its commander is still there (``sim.safety``)."""
+        return self._key("arm", _segment("arm", arm), "renew")
 
     # -- sim
     def sim_truth(self) -> str:

@@ -681,6 +681,21 @@ class GripperCommand(Message):
     grasp: bool  # True: close and hold, False: open
 
 
+@message("setpoint_renewal")
+class SetpointRenewal(Message):
+    """A commander still stands by the set-points it sent to one arm (see ``sim.safety``).
+
+    A pushing set-point whose commander is not heard from for the sim's
+    validity expires into a hold; a running commander renews while it waits.
+    """
+
+    stamp_ns: int  # the newest sim time the commander has seen [ns]
+    seq: int  # per-commander sequence number
+    arm: str  # arm whose set-points are renewed
+    commander: str  # id of the sending process
+    wall_ns: int  # time.monotonic_ns() at publish [ns]
+
+
 @message("clip_truth")
 class ClipTruth(Message):
     """Ground-truth contact state of the cable with every clip; evaluation only.

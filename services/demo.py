@@ -33,6 +33,7 @@ from common.frames import quat_to_mat
 from common.keys import Keys
 from common.messages import ArmState, ClipTruth, ContactEvent, MPContext, SimStatus
 from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
+from common.renewal import Renewer
 from services.processes import Child, free_port, python_module, spawn
 from sim.scene import load_scene
 
@@ -181,6 +182,8 @@ def run_demo(
     pubs = {a: bus.publisher(keys.arm_command(a), drop=False) for a in ("left", "right")}
     ctx = bus.publisher(keys.supervisor_context(), drop=False)
     bus.declare_alive(keys.alive("commander", COMMANDER))
+    # Renewed on wall time from a thread: this script's waits are not a planning loop.
+    Renewer(bus, keys, COMMANDER, ("left", "right")).start()
     wait_sim_time(obs, 0.05)
     mp_id = 0
 

@@ -51,6 +51,7 @@ from services.processes import (
     stop_all,
 )
 from services.supervisor import format_table
+from sim.safety import add_safety_arguments, safety_argv, safety_limits
 from sim.scene import load_scene
 
 logger = logging.getLogger("launch")
@@ -247,6 +248,7 @@ class Launcher:
             sim += ["--follow", "supervisor", "--follow", "vision"]
             if a.no_estimation:
                 sim.append("--no-estimator")
+        sim += safety_argv(a)
         sim += sim_cpu_args(a.sim_cpu)
         argv = {"sim": python_module("services.sim_server", *sim)}
         if not a.no_estimation:
@@ -497,6 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"wall-clock limit of the whole run [s] (default: {DEFAULT_TIMEOUT_S:g})",
     )
     p.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, default="INFO")
+    add_safety_arguments(p)
     return p
 
 
@@ -515,6 +518,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         load_scene(args.scene)  # a bad scene fails here, before anything starts
+        safety_limits(args)
         Keys(args.cell)
         endpoint = args.listen or f"tcp/127.0.0.1:{free_port()}"
         BusConfig(listen=(endpoint,))

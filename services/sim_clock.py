@@ -222,6 +222,15 @@ class LockstepBarrier:
                 left = min(p.patience_s for p in waiting) - elapsed
                 self._cv.wait(min(left, COMMANDS_POLL_S if commands_due else WAKE_S))
 
+    def acked(self, tick: int) -> list[str]:
+        """The every-tick followers whose own acks cover ``tick`` (not a stall, not gone)."""
+        with self._cv:
+            return [
+                p.name
+                for p in self.parties.values()
+                if p.every_tick and p.name != ESTIMATOR and not p.gone and p.seq >= tick
+            ]
+
     def _stall(self, p: Party, tick: int, shape_seq: int | None) -> None:
         p.stalls += 1
         if p.stalls == 1 or p.stalls % STALL_LOG_EVERY == 0:

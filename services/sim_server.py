@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import logging
+import math
 import os
 import secrets
 import sys
@@ -52,6 +53,7 @@ from common.messages import (
     ContactEvent,
     GripperCommand,
     MPCommand,
+    SetpointRenewal,
     SimStatus,
 )
 from common.throttle import ThrottledLog
@@ -60,6 +62,7 @@ from sim.physics import Cell, ClipContacts
 from sim.reflex import Reflexes
 from sim.robot import Prepared, Rejection
 from sim.runner import ArmSnapshot, CellRunner
+from sim.safety import SafetyLimits, SafetyMonitor, Violation, add_safety_arguments, safety_limits
 from sim.scene import load_scene
 
 logger = logging.getLogger("clipfix.sim")
@@ -195,6 +198,7 @@ class SimServer:
             then blocks rather than drops: a lost sample would change the run.
         followers: lock-step followers' roles (``CLOCK_ROLES``).
         estimator: lock-step waits for the estimator (False: a cell without one).
+        limits: the safety limits and watchdogs the loop enforces (``sim.safety``).
 
     Raises:
         ConfigError: ``truth_hz`` or ``shape_hz`` is out of range (see :func:`every_ticks`),
@@ -216,6 +220,7 @@ class SimServer:
         lockstep: bool = False,
         followers: tuple[str, ...] = (),
         estimator: bool = True,
+        limits: SafetyLimits | None = None,
     ) -> None:
         if pacing not in PACINGS:
             raise ConfigError("pacing", pacing, f"must be one of {', '.join(PACINGS)}")
@@ -267,6 +272,14 @@ class SimServer:
         # them against the followers' acks), for the next tick to process, by arm.
         self._cmd_buf: dict[str, list[MPCommand]] = {a: [] for a in self.arms}
         self._grip_buf: dict[str, list[GripperCommand]] = {a: [] for a in self.arms}
+        self._renew_in = {
+            a: bus.queue(keys.arm_renew(a), maxlen=INBOX_DEPTH, keep_latest=False, expect=SetpointRenewal)
+            for a in self.arms
+        }
+        self.safety = SafetyMonitor(self.arms, limits or SafetyLimits(), period)
+        # The estimator watchdog needs only the indicators' arrival, not their
+        # content: raw, so that the sim decodes none of the 1000 a second.
+        self._indicators_sub = bus.subscribe_raw(keys.estimator_indicators(), self._on_indicators)
         for detector in EVENTS_FROM_START:
             self._listen_for(detector)
         self.reflexes: Reflexes[Prepared] = Reflexes()
@@ -345,11 +358,53 @@ class SimServer:
     def _arms_of(self, commander: str) -> list[str]:
         return [a for a, c in self.runner.controllers.items() if c.commander == commander and not c.holding]
 
-    def _hold(self, arm: str, code: str, text: str) -> None:
+    def _hold(self, arm: str, code: str, text: str, level: str = "warn") -> None:
         self.runner.hold(arm)
         self.reflexes.disarm(arm)
+        self._fired.pop(arm, None)
         self.runner.controllers[arm].commander = ""
-        self.status("warn", code, text, arm=arm)
+        self.status(level, code, text, arm=arm)
+
+    # ---------------------------------------------------------------- safety
+    def _on_indicators(self, _key: str, _data: bytes) -> None:
+        """Bus thread: the estimator's indicators came in (the watchdog's input)."""
+        self.safety.indicators(self.runner.time_s)
+
+    def _switch(self, ready: Prepared) -> bool:
+        """Switch ``ready`` in unless its target jumps too far (then hold); whether it was."""
+        arm = ready.cmd.arm
+        pos, _ = self.runner.cell.ee_pose(arm)
+        jump = self.runner.controllers[arm].target_jump_m(ready, pos)
+        if (v := self.safety.switched(arm, jump, self.runner.time_s)) is not None:
+            self._violated(v)
+            return False
+        self.runner.switch(ready)
+        return True
+
+    def _violated(self, v: Violation) -> None:
+        cmd = self.runner.controllers[v.arm].cmd
+        during = f" in mp_id={cmd.mp_id} {cmd.mp_name!r}" if cmd is not None else ""
+        self._hold(v.arm, v.code, f"{v.text}{during}; holding", level="error")
+
+    def _check_safety(self, snaps: dict[str, ArmSnapshot]) -> None:
+        """The tick's limits and watchdogs (``sim.safety``) for every arm not already holding."""
+        now = self.runner.time_s
+        for arm, snap in snaps.items():
+            ctl = self.runner.controllers[arm]
+            if ctl.holding:
+                continue
+            f0, f1, f2 = snap.O_F_ext_hat_K[:3].tolist()
+            v = self.safety.tick(
+                arm,
+                now,
+                external_n=math.sqrt(f0 * f0 + f1 * f1 + f2 * f2),
+                spring_n=ctl.spring_n,
+                pushing=ctl.pushing,
+                commander=ctl.commander,
+                reflex_armed=self.reflexes.armed(arm) is not None,
+            )
+            if v is not None:
+                self._violated(v)
 
     # ---------------------------------------------------------------- inputs
     def _take_commands(self) -> tuple[list[MPCommand], int]:
@@ -374,10 +429,14 @@ class SimServer:
         fired, self._fired = self._fired, {}
         self._check_commanders()
         self._drain_commands()
+        now = self.runner.time_s
         for arm in self.arms:
+            for renewal in self._renew_in[arm].drain():
+                self.safety.heard(renewal.commander, now)
             grips, self._grip_buf[arm] = self._grip_buf[arm], []
             cmds, self._cmd_buf[arm] = self._cmd_buf[arm], []
             for grip in grips:
+                self.safety.heard(grip.commander, now)
                 if self.runner.grasp(arm, grip.grasp):
                     self.status("info", "gripper", f"{'grasp' if grip.grasp else 'release'}", arm=arm)
                 else:
@@ -393,6 +452,7 @@ class SimServer:
                         mp_id=cmd.mp_id,
                     )
                     continue
+                self.safety.heard(cmd.commander, now)
                 ready, problems = self.runner.prepare(cmd)
                 if ready is None:
                     self._reject(cmd, problems)
@@ -401,9 +461,10 @@ class SimServer:
                     self._listen_for(cmd.trigger_detector)
                     self.reflexes.arm(cmd, ready)
                 else:
-                    self.runner.switch(ready)
                     self.reflexes.disarm(arm)
                     fired.pop(arm, None)
+                    if not self._switch(ready):
+                        continue
                 self._note_commander(cmd.commander)
         held = [arm for arm in fired if self.runner.controllers[arm].holding]  # the commander was lost
         for arm in held:
@@ -588,6 +649,9 @@ class SimServer:
             shape_seq = self._publish(snaps)
             if self._barrier is not None:
                 self._barrier.wait(self.runner.tick_count, shape_seq, self._drain_commands, stop)
+                for follower in self._barrier.acked(self.runner.tick_count):
+                    self.safety.confirmed(follower, self.runner.time_s)
+            self._check_safety(snaps)
             done = time.perf_counter()
             for cmd in fired:  # after the tick's state is out: the report must not delay it
                 self.status(
@@ -654,8 +718,8 @@ class SimServer:
             return
         # Armed commands were checked and resolved on arrival: firing only switches.
         for reflex in self.reflexes.fire(events):
-            self.runner.switch(reflex)
-            self._fired[reflex.cmd.arm] = reflex
+            if self._switch(reflex):
+                self._fired[reflex.cmd.arm] = reflex
 
     def _listen_for(self, detector: str) -> None:
         """Take ``detector``'s events from now on (a reflex is armed on it); once per detector."""
@@ -690,6 +754,7 @@ class SimServer:
         )
 
     def close(self) -> None:
+        self._indicators_sub.undeclare()
         self._watch.undeclare()
         if self._barrier is not None:
             self._barrier.close()
@@ -792,6 +857,7 @@ def build_parser() -> argparse.ArgumentParser:
         "clock, yielding to the bus threads, which is faster on a VM but takes the whole CPU: "
         "use it with --cpu (clipfix-launch does)",
     )
+    add_safety_arguments(p)
     add_cpu_latency(p)
     add_log_level(p)
     add_bus_arguments(p, default_listen=(DEFAULT_ENDPOINT,), default_connect=())
@@ -826,6 +892,7 @@ def main(argv: list[str] | None = None) -> int:
         cpu_latency = CpuLatencyRequest(args.cpu_latency_us)
         followers = tuple(args.follow)
         check_clock(args.clock, followers, not args.no_estimator)
+        limits = safety_limits(args)
     except ClipFixError as exc:
         return refuse("clipfix-sim", exc)
     logger.info("scene %s: %s", scene.name, scene)
@@ -857,6 +924,7 @@ def main(argv: list[str] | None = None) -> int:
             rt_priority=args.rt_priority,
             shape_hz=args.shape_hz,
             pacing=args.pacing,
+            limits=limits,
         )
         bus.declare_alive(keys.alive(SIM_ROLE, "sim"))
         try:
@@ -870,6 +938,7 @@ def main(argv: list[str] | None = None) -> int:
             st.real_time_factor,
             st.late_ticks,
         )
+        logger.info("safety peaks: %s", ", ".join(f"{k} {v:.3f}" for k, v in server.safety.peaks().items()))
     return 0
 
 

@@ -74,6 +74,7 @@ from common.messages import (
     SupervisorStatus,
 )
 from common.primitives import ARMS, RETREAT_SPEED_M_S, FixtureFrame, SkillParams, object_coords, set_points
+from common.renewal import Renewer
 from common.setpoints import armed, mp_command
 from services.core.supervisor import (
     DEFAULT_LIMITS,
@@ -154,6 +155,12 @@ FORCE_TOUCH_N = 1.0  # truth: the cable touched a clip harder than this
 PRELOAD_POLLS = 20
 PRELOAD_MAX_S = 0.1  # of sim time, should the polls come slower
 PRELOAD_MAX_N = 4.0
+# The sim's status codes for an arm it held by itself (``sim.safety``, a lost
+# commander): the route stops there, reported as a fault, not a failed attempt.
+SAFETY_CODES = frozenset(
+    ("force_limit", "spring_limit", "target_jump", "setpoint_expired", "estimator_lost",
+     "commander_lost", "commander_not_alive")
+)  # fmt: skip
 DEFAULT_RANGES = Ranges(h_lo_m=-0.002, h_hi_m=0.002, F_lo_n=15.0, F_hi_n=20.0)
 NOMINAL = SkillParams()  # the baseline's fixed parameters: height 0, F_push 20 N
 
@@ -182,6 +189,14 @@ class _AttemptRun:
             vertical_ratio=self.ratio, passed_clip=self.passed, vision_y_m=self.vision_y_m, seen=self.seen,
             in_undetected=self.in_undetected,
         )  # fmt: skip
+
+
+class SafetyStop(Exception):
+    """The sim held an arm by its own safety rules (``SAFETY_CODES``): the route stops."""
+
+    def __init__(self, code: str, arm: str, text: str) -> None:
+        super().__init__(f"the sim held {arm or 'an arm'}: {code}: {text}")
+        self.code = code
 
 
 class Aborted(Exception):
@@ -218,6 +233,7 @@ class Link:
     in_pocket_now: dict[str, bool] = field(default_factory=dict)  # truth: every clip, latest sample
     pocketed: bool = False  # truth: the watched clip held the cable at some sample since take_peaks
     clock: LockstepIntake | None = None  # the lock-step clock's intake; None: real time
+    fault: tuple[str, str, str] | None = None  # the first safety hold: (code, arm, text)
 
     def advance(self, stop: Callable[[], bool], until_s: float | None = None) -> None:
         """Let world time pass: a poll's sleep, or in lock-step the next step of the cell.
@@ -303,6 +319,10 @@ class Link:
         if m.code == "grasp_failed":
             with self.lock:
                 self.grasp_failed = True
+        elif m.code in SAFETY_CODES:
+            with self.lock:
+                if self.fault is None:
+                    self.fault = (m.code, m.arm, m.message)
 
     def watch(self, clip: str) -> None:
         with self.lock:
@@ -481,6 +501,8 @@ class Supervisor:
         self._cmd = {a: bus.publisher(keys.arm_command(a), express=True, drop=False) for a in ARMS}
         self._grip = {a: bus.publisher(keys.gripper_command(a), express=True, drop=False) for a in ARMS}
         self._status = bus.publisher(keys.supervisor_status(), drop=False)
+        # Renewals keep the pushing set-points alive in the sim (``sim.safety``).
+        self._renewer = Renewer(bus, keys, COMMANDER, ARMS)
         bus.serve(keys.supervisor_query("status"), lambda _: self.status_message())
         bus.serve(keys.supervisor_query("abort"), self._on_abort)
         bus.declare_alive(keys.alive("commander", COMMANDER))
@@ -599,6 +621,9 @@ class Supervisor:
         while self.link.sim_time() < end:
             if self.abort_requested.is_set():
                 raise Aborted
+            if (fault := self.link.fault) is not None:
+                raise SafetyStop(*fault)
+            self._renewer.due(self.link.sim_time())
             if done():
                 return True
             if time.monotonic() > deadline:
@@ -889,7 +914,10 @@ class Supervisor:
         self._send("pause", p, n)
         self._wait(PAUSE_MIN_S)
         self._send("insertion", p, n)
-        self._wait(p.T_push_s + INSERTION_EXTRA_S)
+        # Scheduled, but within the MP's displacement limit, as with estimation: a push
+        # that met nothing (the hands above the clip) would run on towards the arms' reach.
+        y_ins = self._mean_y()
+        self._until(lambda: self._mean_y() - y_ins > INSERTION_TRAVEL_LIMIT_M, p.T_push_s + INSERTION_EXTRA_S)
         self._fixed(p, n)
         self._wait(FIXED_S)
         return Attempt(p.height_m, p.F_push_n, ())  # no estimator: no zeta
@@ -963,18 +991,22 @@ class Supervisor:
         step = TRACK_SPEED_M_S * TRACK_PERIOD_S
         self._set(mp="track")
         for target in interpolate(start, waypoints, step):
-            mp_id = self._next_context("track", 0)
-            self._cmd[arm].put(
-                mp_command(
-                    arm=arm, commander=COMMANDER, mp_id=mp_id, mp_name="track",
-                    frame_pos_m=frame.pos_m, frame_quat_wxyz=frame.quat_wxyz,
-                    target_pos_m=tuple(object_coords(frame, target)),
-                )
-            )  # fmt: skip
-            self.link.count()
+            self._put_track(arm, target)
             self._wait(TRACK_PERIOD_S)
         last = waypoints[-1]
         self._until(lambda: float(np.linalg.norm(self.link.hand(arm) - last)) < ARRIVED_M, TRACK_ARRIVE_S)
+
+    def _put_track(self, arm: str, target: np.ndarray) -> None:
+        """One tracking set-point: ``arm``'s hand to ``target`` (world), stiff, no force."""
+        frame = self.frame
+        self._cmd[arm].put(
+            mp_command(
+                arm=arm, commander=COMMANDER, mp_id=self._next_context("track", 0), mp_name="track",
+                frame_pos_m=frame.pos_m, frame_quat_wxyz=frame.quat_wxyz,
+                target_pos_m=tuple(object_coords(frame, target)),
+            )
+        )  # fmt: skip
+        self.link.count()
 
     def _gripper(self, arm: str, close: bool) -> None:
         self._grip[arm].put(
@@ -1056,6 +1088,12 @@ class Supervisor:
                 self._fixed(self.base, attempt_id)
                 results.append(FixtureResult(name, self.scene.fixture(name).clip, [], "aborted", ""))
                 self._set(state="aborted", message="aborted on request")
+                return results
+            except SafetyStop as exc:
+                logger.error("%s: %s; the route stops", name, exc)
+                clip = self.scene.fixture(name).clip
+                results.append(FixtureResult(name, clip, [], f"fault: {exc.code}", ""))
+                self._set(state="failed", message=f"{name}: {exc}")
                 return results
             results.append(res)
             attempt_id += max(1, len(res.attempts))

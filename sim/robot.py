@@ -8,6 +8,7 @@ the set-point into joint torques with the impedance law of ``sim.impedance``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -172,6 +173,8 @@ class ArmController:
         self._force_world = np.zeros(3)  # _force_obj in the world
         self._profile_world = np.zeros(3)  # the profile's axis in the world
         self._velocity_world: np.ndarray | None = None
+        self.spring_n = 0.0  # norm of the spring force |K (x_d - x)| at the last tick [N]
+        self.pushing = False  # the set-point in force has a feed-forward force or profile
 
     # ------------------------------------------------------------- set-points
     def hold(self, pos_m: np.ndarray, rot: np.ndarray) -> None:
@@ -184,6 +187,7 @@ class ArmController:
         self._force_obj = np.zeros(3)
         self._force_world = np.zeros(3)
         self._velocity_world = None
+        self.pushing = False
         self._sp = ImpedanceSetpoint.make(
             self._target,
             rot,
@@ -192,6 +196,10 @@ class ArmController:
             np.full(3, HOLD_ROT_STIFFNESS_NM_RAD),
             1.0,
         )
+
+    def target_jump_m(self, ready: Prepared, pos_m: np.ndarray) -> float:
+        """How far ``ready``'s target lies from the hand at ``pos_m`` [m]."""
+        return float(np.linalg.norm(ready.setpoint.pos_m - pos_m))
 
     @property
     def holding(self) -> bool:
@@ -219,6 +227,7 @@ class ArmController:
         self._velocity_world = ready.velocity_world
         self.mp_id = cmd.mp_id
         self.commander = cmd.commander
+        self.pushing = bool(np.any(ready.force_obj) or cmd.profile_f_max_n)
         self._t0 = now_s
         self._frame_rot = sp.frame_rot
         self._target = sp.pos_m  # read-only: the velocity moves it by rebinding
@@ -272,6 +281,8 @@ class ArmController:
         sp.force_world_n[:] = f_world
         self._ff_world[:3] = f_world
         wrench = task_wrench(sp, pos_m, rot, kin.twist)
+        spring = sp.stiffness_world[:3, :3] @ (self._target - pos_m)
+        self.spring_n = math.sqrt(float(spring @ spring))
         return joint_torques(kin.jac, kin.jac_pinv_t, wrench, kin.q, kin.dq, self.q_rest, kin.bias)
 
     @property

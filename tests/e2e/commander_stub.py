@@ -11,6 +11,7 @@ import threading
 from common.bus import BusConfig, ZenohBus, add_bus_arguments
 from common.keys import Keys
 from common.primitives import FixtureFrame, SkillParams, set_points
+from common.renewal import Renewer
 from sim.scene import Scene
 
 NAME = "stub"
@@ -29,6 +30,7 @@ def main() -> None:
     params = SkillParams(half_span_m=scene.cable.span_m / 2, approach_m=scene.cable.approach_m)
     with ZenohBus(BusConfig.from_args(args)) as bus:
         bus.declare_alive(keys.alive("commander", NAME))
+        Renewer(bus, keys, NAME, ("left", "right")).start()  # its push must outlive the deadline
         assert bus.wait_alive(keys.alive("sim", "sim"), 30.0)
         pubs = {a: bus.publisher(keys.arm_command(a), drop=False) for a in ("left", "right")}
         for cmd in set_points("contact", frame, params, commander=NAME, mp_id=41):

@@ -13,6 +13,7 @@ from common.bus import ZenohBus
 from common.keys import Keys
 from common.messages import ArmState, ClipTruth, ContactEvent, EstimatorStatus, Indicators, MPContext
 from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
+from common.renewal import Renewer
 from services.core.supervisor import DEFAULT_LIMITS, MP
 from services.processes import python_module, spawn
 from sim.scene import Scene
@@ -62,6 +63,7 @@ class Supervisor:
         self.ctx = b.publisher(k.supervisor_context(), drop=False)
         self.cmd = {a: b.publisher(k.arm_command(a), drop=False) for a in ("left", "right")}
         b.declare_alive(k.alive("commander", COMMANDER))
+        Renewer(b, k, COMMANDER, ("left", "right")).start()
 
     def _state(self, m: ArmState) -> None:
         with self.lock:
