@@ -17,9 +17,9 @@ from common.bus import Bus, Publisher
 from common.keys import Keys
 from common.messages import SetpointRenewal
 
-# How often a commander renews [s]: a quarter of the sim's default validity
-# (0.2 s), so one lost renewal or a 13 ms stall of the machine never lets a
-# set-point expire.
+# How often a commander renews [s]: a sixth of the sim's default validity
+# (0.3 s), so neither lost renewals nor a commander that a loaded machine
+# starves for a while let a set-point expire.
 RENEW_EVERY_S = 0.05
 
 

@@ -1,4 +1,4 @@
-"""Benchmarks with machine-readable output: ``clipfix-bench {sim,estimator,detect,system,sweep} --json``.
+"""Benchmarks with machine-readable output: ``clipfix-bench {sim,estimator,detect,system,sweep,faults}``.
 
 ``sim``: the default scene's real-time factor and per-tick cost, free-running
 (physics + both arms' controllers + state and ground-truth publishing on a real
@@ -237,6 +237,15 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--fast", action="store_true", help="the lock-step clock (clipfix-launch --fast)")
     w.add_argument("--logs", metavar="DIR", default=None, help="keep each run's log in DIR/dz<+N>mm.log")
     w.add_argument("--json", action="store_true", help="print one JSON document")
+    f = sub.add_parser("faults", help="fault scenarios on real processes: each one's reaction and pass/fail")
+    f.add_argument(
+        "--scenario",
+        action="append",
+        default=None,
+        help="repeatable (default: all of estimator-kill, estimator-stop, supervisor-stop, force-limit, "
+        "sim-restart)",
+    )
+    f.add_argument("--json", action="store_true", help="print one JSON document")
     k = sub.add_parser("_sink", help=argparse.SUPPRESS)
     k.add_argument("--seconds", type=float, default=60.0)
     add_bus_arguments(k, default_connect=())
@@ -263,6 +272,10 @@ def main(argv: list[str] | None = None) -> int:
         from services import bench_sweep
 
         result = bench_sweep.run(args)
+    elif args.what == "faults":
+        from services import bench_faults
+
+        result = bench_faults.run(args.scenario)
     elif args.what == "detect":
         from services.experiment.cli import detect
 

@@ -155,6 +155,7 @@ FORCE_TOUCH_N = 1.0  # truth: the cable touched a clip harder than this
 PRELOAD_POLLS = 20
 PRELOAD_MAX_S = 0.1  # of sim time, should the polls come slower
 PRELOAD_MAX_N = 4.0
+MAX_RESTARTS = 3  # sim restarts one fixture may see before the route stops
 # The sim's status codes for an arm it held by itself (``sim.safety``, a lost
 # commander): the route stops there, reported as a fault, not a failed attempt.
 SAFETY_CODES = frozenset(
@@ -199,6 +200,10 @@ class SafetyStop(Exception):
         self.code = code
 
 
+class SimRestarted(Exception):
+    """The states come from another sim instance: the fixture in work starts over."""
+
+
 class Aborted(Exception):
     """An abort request arrived."""
 
@@ -234,6 +239,8 @@ class Link:
     pocketed: bool = False  # truth: the watched clip held the cable at some sample since take_peaks
     clock: LockstepIntake | None = None  # the lock-step clock's intake; None: real time
     fault: tuple[str, str, str] | None = None  # the first safety hold: (code, arm, text)
+    epoch: int = 0  # the sim instance the states come from (ArmState.epoch; 0: not known yet)
+    restarts: int = 0  # times the states' epoch changed: the sim restarted
 
     def advance(self, stop: Callable[[], bool], until_s: float | None = None) -> None:
         """Let world time pass: a poll's sleep, or in lock-step the next step of the cell.
@@ -276,6 +283,11 @@ class Link:
 
     def on_state(self, m: ArmState) -> None:
         with self.lock:
+            if m.epoch and self.epoch and m.epoch != self.epoch:
+                # Another sim instance: what the last one said no longer holds.
+                self.restarts += 1
+                self.states.clear()
+            self.epoch = m.epoch or self.epoch
             self.states[m.arm] = m
 
     def on_event(self, m: ContactEvent) -> None:
@@ -406,6 +418,7 @@ class FixtureResult:
     truth: str = ""  # the physics at this clip when its fixing ended
     # The physics at this clip when the route ended: a later fixture may pull the cable out.
     truth_at_end: str = ""
+    faults: int = 0  # restarts of this fixture after the sim restarted (not failed attempts)
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -413,6 +426,7 @@ class FixtureResult:
             "clip": self.clip,
             "iterations": len(self.attempts),
             "outcome": self.outcome,
+            "faults": self.faults,
             "truth": self.truth,
             "truth_at_end": self.truth_at_end,
             "attempts": [
@@ -503,6 +517,7 @@ class Supervisor:
         self._status = bus.publisher(keys.supervisor_status(), drop=False)
         # Renewals keep the pushing set-points alive in the sim (``sim.safety``).
         self._renewer = Renewer(bus, keys, COMMANDER, ARMS)
+        self._restarts_seen = 0
         bus.serve(keys.supervisor_query("status"), lambda _: self.status_message())
         bus.serve(keys.supervisor_query("abort"), self._on_abort)
         bus.declare_alive(keys.alive("commander", COMMANDER))
@@ -623,6 +638,9 @@ class Supervisor:
                 raise Aborted
             if (fault := self.link.fault) is not None:
                 raise SafetyStop(*fault)
+            if self.link.restarts != self._restarts_seen:
+                self._restarts_seen = self.link.restarts
+                raise SimRestarted
             self._renewer.due(self.link.sim_time())
             if done():
                 return True
@@ -986,7 +1004,6 @@ class Supervisor:
 
     def _stream(self, arm: str, waypoints: list[np.ndarray]) -> None:
         """Move one hand through ``waypoints`` (world), one set-point per TRACK_PERIOD_S."""
-        frame = self.frame
         start = self.link.hand(arm)
         step = TRACK_SPEED_M_S * TRACK_PERIOD_S
         self._set(mp="track")
@@ -1080,7 +1097,11 @@ class Supervisor:
             try:
                 if prev is not None:
                     self.track(prev, name)
-                res = self.fix(name, attempt_id)
+                res = self._fix_through_restarts(name, attempt_id)
+                attempt_id += res.faults
+            except SimRestarted:  # while tracking: the new sim starts at the fixture, as below
+                res = self._fix_through_restarts(name, attempt_id, faults=1)
+                attempt_id += res.faults
             except PlanError as exc:
                 logger.error("%s: %s", name, exc)
                 res = FixtureResult(name, self.scene.fixture(name).clip, [], f"no path: {exc}", "")
@@ -1107,6 +1128,29 @@ class Supervisor:
         self._set(state="done" if ok else "failed")
         self._truth_at_end(results)
         return results
+
+    def _fix_through_restarts(self, name: str, first_attempt: int, faults: int = 0) -> FixtureResult:
+        """:meth:`fix`, started over (a fault, not a failed attempt) each time the sim restarts.
+
+        A sim restarted mid-route is expected to start with the cable in front of the
+        fixture in work (``clipfix-sim --start-fixture``), as a real cell's cable stays
+        where it was when its robot side restarts.
+        """
+        while True:
+            if faults:
+                logger.warning("%s: the sim restarted; fixing %s again (%d fault(s))", name, name, faults)
+                self._until(lambda: len(self.link.states) == len(ARMS), START_TIMEOUT_S)
+            try:
+                res = self.fix(name, first_attempt + faults)
+            except SimRestarted:
+                faults += 1
+                if faults > MAX_RESTARTS:
+                    return FixtureResult(
+                        name, self.scene.fixture(name).clip, [], "fault: sim restarted", "", faults=faults
+                    )
+                continue
+            res.faults = faults
+            return res
 
     def _truth_at_end(self, results: list[FixtureResult]) -> None:
         """Label each fixture with the physics at the route's end (evaluation only, never to steer)."""

@@ -50,7 +50,9 @@ class SafetyLimits:
     spring_force_n: float = 60.0  # norm of K (x_d - x) per arm [N]; inf: off
     sustain_s: float = 0.005  # how long a force limit must be exceeded before it holds [s]
     target_jump_m: float = 0.10  # a switched-in target's distance from the hand [m]; inf: off
-    setpoint_validity_s: float = 0.2  # a pushing set-point's life without its commander [s]; inf: off
+    # A pushing set-point's life without its commander [s]; inf: off. Six renewal periods:
+    # a supervisor that a loaded machine starves for a while is not taken for a hung one.
+    setpoint_validity_s: float = 0.3
     estimator_silence_s: float = 0.02  # indicators' silence under an armed reflex [s]; inf: off
 
     def __post_init__(self) -> None:
@@ -189,7 +191,7 @@ class SafetyMonitor:
                 )
         if reflex_armed:
             silence = now_s - max(self._indicators_s, self._switched[arm])
-            if silence > lim.estimator_silence_s:
+            if silence >= lim.estimator_silence_s - 1e-9:
                 return Violation(
                     arm,
                     "estimator_lost",

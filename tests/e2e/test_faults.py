@@ -1,0 +1,38 @@
+"""Fault scenarios on real processes (services/bench_faults.py): the sim's watchdogs and limits."""
+
+from __future__ import annotations
+
+import json
+import signal
+
+import pytest
+
+from services import bench_faults
+from services.bench_faults import FaultResult
+
+pytestmark = pytest.mark.e2e
+
+
+def check(r: FaultResult) -> None:
+    print(json.dumps(r.__dict__, indent=1, default=str))
+    failed = [name for name, ok in r.detail.get("checks", {}).items() if not ok]
+    assert r.passed, f"{r.name}: {r.lost}; failed checks: {failed}"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP], ids=["kill", "stop"])
+def test_an_estimator_lost_mid_insertion_holds_both_arms_within_20_ms_and_the_supervisor_reports_it(
+    sig: signal.Signals,
+) -> None:
+    check(bench_faults.estimator_fault(sig))
+
+
+def test_a_stopped_supervisor_lets_its_pushing_set_points_expire_at_their_deadline() -> None:
+    check(bench_faults.supervisor_stall())
+
+
+def test_a_push_into_the_board_is_held_by_the_sims_force_limit_and_reported() -> None:
+    check(bench_faults.force_limit())
+
+
+def test_a_sim_restarted_mid_insertion_is_recovered_from_and_the_fixture_is_fixed() -> None:
+    check(bench_faults.sim_restart())
