@@ -246,6 +246,12 @@ def fault_cell(*names: str) -> Iterator[FaultCell]:
         bus.close()
 
 
+def _wait_sim(seen: Observer, dt_s: float, what: str) -> None:
+    """Wait until ``dt_s`` of sim time has passed from now."""
+    end = seen.now_s() + dt_s
+    wait_until(lambda: seen.now_s() >= end, EVENT_TIMEOUT_S, what)
+
+
 def _wait_hold(seen: Observer, code: str) -> SimStatus:
     """The sim's first status with ``code``; TimeoutError naming the statuses that came instead."""
     try:
@@ -266,9 +272,10 @@ def _into_insertion(cell: FaultCell) -> float:
         with seen.lock:
             other = [f"{m.code}: {m.message}" for m in seen.status if m.level != "info"]
             where = "none" if seen.supervisor is None else f"{seen.supervisor.state} {seen.supervisor.mp!r}"
-        raise TimeoutError(f"{exc} (the supervisor's status: {where}; the sim's: {other or 'nothing'})") from None
-    t0 = seen.now_s()
-    wait_until(lambda: seen.now_s() >= t0 + SIGNAL_AFTER_S, EVENT_TIMEOUT_S, "time into the insertion")
+        raise TimeoutError(
+            f"{exc} (the supervisor's status: {where}; the sim's: {other or 'nothing'})"
+        ) from None
+    _wait_sim(seen, SIGNAL_AFTER_S, "time into the insertion")
     return seen.now_s()
 
 
@@ -358,7 +365,7 @@ def supervisor_stall() -> FaultResult:
         # The deadline runs from the last renewal or the last switch (a reflex the estimator
         # fired meanwhile); the hold message names how long the commander was silent.
         reaction_ms = (holds[0].stamp_ns - renewal_ns) * 1e-6
-        wait_until(lambda: seen.now_s() >= holds[0].stamp_ns * 1e-9 + 0.3, EVENT_TIMEOUT_S, "after the hold")
+        _wait_sim(seen, 0.3, "after the hold")
         pushing = seen.pushing()
         cell.children["supervisor"].signal_group(signal.SIGCONT)
         result = _supervisor_json(cell.children["supervisor"])
@@ -415,20 +422,15 @@ def force_limit() -> FaultResult:
                 bus.publisher(keys.gripper_command(arm), drop=False).put(
                     GripperCommand(stamp_ns=0, seq=1, arm=arm, commander="faults", grasp=False)
                 )
-            t_open = seen.now_s()
-            wait_until(lambda: seen.now_s() >= t_open + 0.3, EVENT_TIMEOUT_S, "the grippers to open")
+            _wait_sim(seen, 0.3, "the grippers to open")
             with seen.lock:
                 start = np.array(seen.states["right"].O_T_EE[12:15])
             # In 5 mm steps, 20 ms of sim time apart: a jump would trip the spring limit.
             steps = max(1, int(np.ceil(np.linalg.norm(np.subtract(CLEAR_XYZ_M, start)) / 0.005)))
             for i, f in enumerate(np.linspace(0.0, 1.0, steps + 1)[1:], start=1):
-                t_step = seen.now_s()
-                cmd_pub.put(
-                    _hand_at(i, "clear of the clips", tuple(start + f * (np.subtract(CLEAR_XYZ_M, start))))
-                )
-                wait_until(lambda t=t_step: seen.now_s() >= t + 0.02, EVENT_TIMEOUT_S, "the hand's step")
-            t_move = seen.now_s()
-            wait_until(lambda: seen.now_s() >= t_move + 1.0, EVENT_TIMEOUT_S, "the hand over bare board")
+                cmd_pub.put(_hand_at(i, "clear of the clips", start + f * np.subtract(CLEAR_XYZ_M, start)))
+                _wait_sim(seen, 0.02, "the hand's step")
+            _wait_sim(seen, 1.0, "the hand over bare board")
             # The board's top is at z = 0.05 m: the target 3 cm below it, with a 500 N/m
             # spring along z (15 N there) and a 25 N feed-forward push down.
             x, y, _ = CLEAR_XYZ_M
@@ -449,7 +451,7 @@ def force_limit() -> FaultResult:
             bus.subscribe(keys.arm_state("right"), watch, expect=ArmState)
             cmd_pub.put(cmd)
             hold = _wait_hold(seen, "force_limit")
-            wait_until(lambda: seen.now_s() >= hold.stamp_ns * 1e-9 + 0.2, EVENT_TIMEOUT_S, "after the hold")
+            _wait_sim(seen, 0.2, "after the hold")
             pushing = seen.pushing()
         finally:
             renewer.stop()

@@ -19,7 +19,9 @@ def monitor(**limits: float) -> SafetyMonitor:
 
 def quiet(m: SafetyMonitor, now_s: float, **kw: object) -> object:
     """One tick of the left arm, with everything within the limits unless ``kw`` says otherwise."""
-    args: dict[str, object] = dict(external_n=5.0, spring_n=5.0, pushing=False, commander="sup", reflex_armed=False)
+    args: dict[str, object] = dict(
+        external_n=5.0, spring_n=5.0, pushing=False, commander="sup", reflex_armed=False
+    )
     args.update(kw)
     return m.tick("left", now_s, **args)  # type: ignore[arg-type]
 
