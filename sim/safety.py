@@ -274,10 +274,15 @@ def safety_limits(args: argparse.Namespace) -> SafetyLimits:
     Raises:
         ConfigError: a value is not a positive number.
     """
-    return SafetyLimits(
-        external_force_n=args.force_limit_n,
-        spring_force_n=args.spring_limit_n,
-        target_jump_m=args.target_jump_mm * 1e-3,
-        setpoint_validity_s=args.setpoint_validity_ms * 1e-3,
-        estimator_silence_s=args.estimator_timeout_ms * 1e-3,
-    )
+    flags = {
+        "external_force_n": ("force_limit_n", 1.0),
+        "spring_force_n": ("spring_limit_n", 1.0),
+        "target_jump_m": ("target_jump_mm", 1e-3),
+        "setpoint_validity_s": ("setpoint_validity_ms", 1e-3),
+        "estimator_silence_s": ("estimator_timeout_ms", 1e-3),
+    }
+    for flag, _ in flags.values():
+        value = getattr(args, flag)
+        if math.isnan(value) or value <= 0:
+            raise ConfigError("--" + flag.replace("_", "-"), value, "must be a positive number (inf: off)")
+    return SafetyLimits(**{f: getattr(args, flag) * scale for f, (flag, scale) in flags.items()})

@@ -131,3 +131,18 @@ def test_limits_that_are_not_positive_are_refused(field: str, value: float) -> N
 def test_an_infinite_sustain_time_is_refused() -> None:
     with pytest.raises(ConfigError, match="sustain_s"):
         SafetyLimits(sustain_s=math.inf)
+
+
+def test_the_command_line_names_the_flag_of_a_bad_limit_and_converts_the_units() -> None:
+    import argparse
+
+    from sim.safety import add_safety_arguments, safety_limits
+
+    p = argparse.ArgumentParser()
+    add_safety_arguments(p)
+    limits = safety_limits(p.parse_args(["--target-jump-mm", "50", "--setpoint-validity-ms", "500"]))
+    assert limits.target_jump_m == pytest.approx(0.05)
+    assert limits.setpoint_validity_s == pytest.approx(0.5)
+    assert math.isinf(safety_limits(p.parse_args(["--force-limit-n", "inf"])).external_force_n)
+    with pytest.raises(ConfigError, match="--spring-limit-n"):
+        safety_limits(p.parse_args(["--spring-limit-n", "-3"]))
