@@ -18,6 +18,8 @@ functions (``tests/e2e/test_faults.py``).
   again (with the cable at the fixture, as a real cell's stays). The
   estimator restarts its tick stream on the new epoch; the supervisor starts
   the fixture over, counted as a fault, not a failed attempt, and completes.
+- ``recorder-kill``: the recorder is SIGKILLed; its record reads back, with at
+  most its sync period (0.5 s) of samples missing.
 - ``force-limit``: a commander pushes an arm 25 N (plus a 10 N spring) down
   onto the board. The sim's force limit (30 N for 5 ms) holds it and reports it.
 """
@@ -25,12 +27,15 @@ functions (``tests/e2e/test_faults.py``).
 from __future__ import annotations
 
 import json
+import math
 import signal
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -47,10 +52,13 @@ from common.messages import (
     SetpointRenewal,
     SimStatus,
     SupervisorStatus,
+    decode,
 )
+from common.record import RecordReader
 from common.renewal import Renewer
 from common.setpoints import mp_command
 from services.processes import Child, free_port, python_module, spawn
+from services.recorder import SYNC_PERIOD_S
 from sim.safety import SafetyLimits
 from sim.scene import Scene
 
@@ -512,12 +520,51 @@ def sim_restart() -> FaultResult:
     )
 
 
+def recorder_kill() -> FaultResult:
+    """The recorder SIGKILLed after 3 s of a running cell: the record reads back to within its sync."""
+    limit_ms = SYNC_PERIOD_S * 1e3
+    with tempfile.TemporaryDirectory(prefix="clipfix-faults-") as tmp, fault_cell() as cell:
+        path = Path(tmp) / "run.cfxrec"
+        argv = python_module(
+            "services.recorder", "--connect", cell.endpoint, "--cell", FAULT_CELL, "--out", str(path)
+        )
+        recorder = spawn("recorder", argv, echo=None)
+        try:
+            if not cell.bus.wait_alive(cell.keys.alive("recorder", "recorder"), START_TIMEOUT_S):
+                raise RuntimeError("the recorder never came up:\n" + "\n".join(recorder.lines[-20:]))
+            _wait_sim(cell.seen, 3.0, "3 s of the cell")
+            kill_ns = time.monotonic_ns()  # the clock the recorder stamps recv_ns with
+            recorder.signal_group(signal.SIGKILL)
+            recorder.popen.wait(START_TIMEOUT_S)
+        finally:
+            recorder.stop()
+        reader = RecordReader(path)
+        last_ns, count = 0, 0
+        for r in reader:  # a record the kill cut in two is ignored
+            decode(r.payload)
+            last_ns, count = r.recv_ns, count + 1
+    missing_ms = (kill_ns - last_ns) * 1e-6 if count else math.inf
+    checks = {
+        "the record reads back": count > 0,
+        "at most the sync period is missing": missing_ms <= limit_ms,
+    }
+    return FaultResult(
+        "recorder-kill",
+        all(checks.values()),
+        round(missing_ms, 1),
+        limit_ms,
+        f"the last {missing_ms:.0f} ms of samples (wall time), a cut record's {reader.truncated_bytes} bytes",
+        {"checks": checks, "records": count},
+    )
+
+
 SCENARIOS: dict[str, Callable[[], FaultResult]] = {
     "estimator-kill": lambda: estimator_fault(signal.SIGKILL),
     "estimator-stop": lambda: estimator_fault(signal.SIGSTOP),
     "supervisor-stop": supervisor_stall,
     "force-limit": force_limit,
     "sim-restart": sim_restart,
+    "recorder-kill": recorder_kill,
 }
 
 
