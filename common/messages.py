@@ -681,6 +681,21 @@ class GripperCommand(Message):
     grasp: bool  # True: close and hold, False: open
 
 
+@message("setpoint_renewal")
+class SetpointRenewal(Message):
+    """A commander still stands by the set-points it sent to one arm (see ``sim.safety``).
+
+    A pushing set-point whose commander is not heard from for the sim's
+    validity expires into a hold; a running commander renews while it waits.
+    """
+
+    stamp_ns: int  # the newest sim time the commander has seen [ns]
+    seq: int  # per-commander sequence number
+    arm: str  # arm whose set-points are renewed
+    commander: str  # id of the sending process
+    wall_ns: int  # time.monotonic_ns() at publish [ns]
+
+
 @message("clip_truth")
 class ClipTruth(Message):
     """Ground-truth contact state of the cable with every clip; evaluation only.
@@ -925,6 +940,7 @@ MAX_PAYLOAD_BYTES: dict[str, int] = {
     "arm_state": 4 * 1024,
     "mp_command": 16 * 1024,
     "gripper_command": 1024,
+    "setpoint_renewal": 1024,
     "clip_truth": 64 * 1024,
     "sim_status": 16 * 1024,
     "mp_context": 4 * 1024,

@@ -61,6 +61,7 @@ from common.messages import (
     Message,
     MPCommand,
     MPContext,
+    SetpointRenewal,
     SimStatus,
     SupervisorStatus,
     encode,
@@ -126,6 +127,7 @@ def templates(epoch: int) -> dict[type[Message], Message]:
             profile_t_rise_s=1.0, trigger_detector="", trigger_attempt=-1, trigger_zeta=_z(0), wall_ns=1,
         ),
         GripperCommand(stamp_ns=1, seq=1, arm="left", commander=FUZZ_COMMANDER, grasp=False),
+        SetpointRenewal(stamp_ns=1, seq=1, arm="left", commander=FUZZ_COMMANDER, wall_ns=1),
         ClipTruth(
             stamp_ns=1, seq=1, clips=("C1",), touching_opening=np.array([False]),
             touching_base=np.array([False]), in_pocket=np.array([False]), at_rear_wall=np.array([False]),
@@ -177,6 +179,7 @@ def targets(keys: Keys) -> list[Target]:
         out.append(Target(keys.arm_state(arm), ArmState, "estimator, supervisor, commanders"))
         out.append(Target(keys.arm_command(arm), MPCommand, "sim"))
         out.append(Target(keys.gripper_command(arm), GripperCommand, "sim"))
+        out.append(Target(keys.arm_renew(arm), SetpointRenewal, "sim"))
     for d in DETECTORS:
         out.append(Target(keys.estimator_event(d), ContactEvent, "supervisor"))
         out.append(Target(keys.estimator_reflex(d), ContactEvent, "sim"))
