@@ -53,7 +53,9 @@ def zenoh_pair() -> Iterator[tuple[ZenohBus, ZenohBus]]:
 
 
 def test_every_kind_has_a_size_cap_well_above_its_real_messages() -> None:
-    assert set(MAX_PAYLOAD_BYTES) == set(message_kinds())
+    # The wire's own kinds (other test modules register kinds of their own).
+    wire = {k for k, cls in message_kinds().items() if cls.__module__ == "common.messages"}
+    assert set(MAX_PAYLOAD_BYTES) == wire
     assert len(encode(arm_state(1))) * 3 < max_payload_bytes(ArmState)
     shape = CableShape(  # a long cable: 200 points
         stamp_ns=0, seq=0, source="sim", points_m=np.zeros(600), noise_m=0.0, wall_ns=0
