@@ -178,3 +178,28 @@ class Keys:
     def everything(self) -> str:
         """Every key of this cell (wildcard), for a recorder."""
         return self._key("**")
+
+    # -- wildcards the router's access control grants on (common.access); never put on
+    def arm_command_all(self) -> str:
+        """MPCommand set-points of every arm (wildcard)."""
+        return self._key("arm", "*", "command")
+
+    def gripper_command_all(self) -> str:
+        """GripperCommand of every arm (wildcard)."""
+        return self._key("arm", "*", "gripper")
+
+    def arm_renew_all(self) -> str:
+        """Set-point renewals of every arm (wildcard): ``clipfix/<cell>/arm/*/renew``."""
+        return self._key("arm", "*", "renew")
+
+    def sim_all(self) -> str:
+        """Every key the sim publishes under ``sim/`` (wildcard)."""
+        return self._key("sim", "**")
+
+    def estimator_all(self) -> str:
+        """Every key the estimator publishes: indicators, events, reflexes, status (wildcard)."""
+        return self._key("estimator", "**")
+
+    def supervisor_query_all(self) -> str:
+        """Every supervisor queryable (wildcard)."""
+        return self._key("supervisor", "query", "*")
