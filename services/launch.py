@@ -11,6 +11,13 @@ works.
     clipfix-launch                          # the Table III board, with estimation
     clipfix-launch --no-estimation          # the paper's prior skill, no estimator
     clipfix-launch --fast --json | jq .     # lock-step clock (same seed, same result), JSON result
+    clipfix-launch --secure                 # every process a client of a router with access control
+
+With ``--secure`` a zenoh router (``clipfix-router``) listens on the endpoint
+instead of the sim; every process connects to it as a zenoh client and logs
+in with its own user and password, fresh for the run (in a private temporary
+folder, removed at exit), and the router lets each write only its own keys
+(``common.access``; docs/security.md).
 
 Exit codes: 0 every fixture fixed; 1 a fixture failed; 2 bad arguments; 3 a
 process died before the route ended; 4 timed out (``--timeout-s``); 5 the
@@ -35,7 +42,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from common.bus import BusConfig, Shutdown, ZenohBus
+from common.access import CredentialSet, Identity, write_credentials
+from common.bus import BusConfig, Credentials, Shutdown, ZenohBus
 from common.cli import EXIT_BAD_INPUT, EXIT_WRITE_FAILED, LOG_LEVELS
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
@@ -50,6 +58,7 @@ from services.processes import (
     spawn,
     stop_all,
 )
+from services.router import client_args, router_argv
 from services.supervisor import format_table
 from sim.scene import load_scene
 
@@ -207,6 +216,8 @@ class Launcher:
         console: where logs and progress go.
         shutdown: set by SIGINT/SIGTERM.
         result_path: the file the supervisor writes its result JSON to.
+        credentials: the run's credentials, with ``--secure`` (a router then
+            listens on ``endpoint``, and every process is its client); None: none.
     """
 
     def __init__(
@@ -216,8 +227,10 @@ class Launcher:
         console: Console,
         shutdown: Shutdown,
         result_path: Path,
+        credentials: CredentialSet | None = None,
     ) -> None:
         self.args = args
+        self.credentials = credentials
         self.endpoint = endpoint
         self.keys = Keys(args.cell)
         self.console = console
@@ -236,10 +249,33 @@ class Launcher:
     def _common(self) -> list[str]:
         return ["--cell", self.args.cell, "--log-level", self.args.log_level]
 
+    def _bus(self, identity: Identity) -> list[str]:
+        """A process's bus flags: a peer connecting to the sim, or a client of the router as ``identity``."""
+        if self.credentials is None:
+            return ["--connect", self.endpoint]
+        return client_args(self.endpoint, self.credentials, identity)
+
+    def router_argv(self) -> list[str] | None:
+        """argv of the router, with ``--secure``; None without."""
+        if self.credentials is None:
+            return None
+        return router_argv(self.endpoint, self.args.cell, self.credentials.users_file, self.args.log_level)
+
+    def bus_config(self) -> BusConfig:
+        """The launcher's own session: it reads the status and the tokens, and writes nothing."""
+        if self.credentials is None:
+            return BusConfig(connect=(self.endpoint,))
+        return BusConfig(
+            mode="client",
+            connect=(self.endpoint,),
+            credentials=Credentials.read(self.credentials.file(Identity.VIEW)),
+        )
+
     def background_argv(self) -> dict[str, list[str]]:
         """argv of every process that runs before the supervisor, by name."""
         a = self.args
-        sim = ["--listen", self.endpoint, *self._common(), "--seed", str(a.seed)]
+        listen = ["--listen", self.endpoint] if self.credentials is None else self._bus(Identity.SIM)
+        sim = [*listen, *self._common(), "--seed", str(a.seed)]
         if a.scene:
             sim += ["--scene", a.scene]
         sim += ["--clock", self.clock]
@@ -251,9 +287,9 @@ class Launcher:
         argv = {"sim": python_module("services.sim_server", *sim)}
         if not a.no_estimation:
             argv["estimator"] = python_module(
-                "services.estimator", "--connect", self.endpoint, *self._common(), *self._lockstep()
+                "services.estimator", *self._bus(Identity.ESTIMATOR), *self._common(), *self._lockstep()
             )
-        vision = ["--connect", self.endpoint, *self._common(), "--seed", str(a.seed)]
+        vision = [*self._bus(Identity.VISION), *self._common(), "--seed", str(a.seed)]
         argv["vision"] = python_module("services.vision", *vision, *self._lockstep())
         return argv
 
@@ -263,7 +299,7 @@ class Launcher:
 
     def supervisor_argv(self) -> list[str]:
         a = self.args
-        sup = ["run", "--connect", self.endpoint, *self._common(), "--seed", str(a.seed)]
+        sup = ["run", *self._bus(Identity.SUPERVISOR), *self._common(), "--seed", str(a.seed)]
         if a.scene:
             sup += ["--scene", a.scene]
         if a.no_estimation:
@@ -323,9 +359,12 @@ class Launcher:
     def run(self) -> Ending:
         """Start everything, run the route, and say how it ended (children still to stop)."""
         background = self.background_argv()
+        router = self.router_argv()
+        if router is not None:  # first: the others retry until it listens (BusConfig.connect_timeout_s)
+            self._start("router", router)
         for name, argv in background.items():
             self._start(name, argv)
-        self.bus = ZenohBus(BusConfig(connect=(self.endpoint,)))
+        self.bus = ZenohBus(self.bus_config())
         self.bus.watch_alive(self.keys.alive_all(), self._on_token)
         needed = {self.keys.alive(role, role): name for name, role in BACKGROUND if name in background}
         start_deadline = time.monotonic() + START_TIMEOUT_S
@@ -486,9 +525,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument(
+        "--secure",
+        action="store_true",
+        help="access control: a zenoh router listens on the endpoint, every process is its client "
+        "and logs in with fresh credentials of its own, and the router lets each write only its "
+        "own keys (docs/security.md)",
+    )
+    p.add_argument(
         "--listen",
         metavar="ENDPOINT",
-        help="endpoint the sim listens on and the others connect to (default: a free loopback port)",
+        help="endpoint the sim (with --secure: the router) listens on and the others connect to "
+        "(default: a free loopback port)",
     )
     p.add_argument(
         "--timeout-s",
@@ -534,16 +581,26 @@ def main(argv: list[str] | None = None) -> int:
         logger.info("CPU %d is the sim's alone; the other processes share the rest", args.sim_cpu)
     mode = "baseline (no estimation)" if args.no_estimation else "estimation"
     logger.info(
-        "scene %s, seed %d, %s, clock %s, cell %s, endpoint %s",
+        "scene %s, seed %d, %s, clock %s, cell %s, endpoint %s%s",
         args.scene or "table3 (built in)",
         args.seed,
         mode,
         clock,
         args.cell,
         endpoint,
+        " (router with access control)" if args.secure else "",
     )
+    # mkdtemp makes the folder 0700: the credentials in it are this user's alone, and go with it
     with Shutdown() as shutdown, tempfile.TemporaryDirectory(prefix="clipfix-launch-") as tmp:
-        launcher = Launcher(args, endpoint, console, shutdown, Path(tmp) / "result.json")
+        credentials = None
+        if args.secure:
+            try:
+                credentials = write_credentials(Path(tmp) / "credentials")
+            except ClipFixError as exc:
+                print(f"clipfix-launch: {exc}", file=sys.stderr)
+                return EXIT_BAD_ARGS
+            logger.info("credentials of this run in %s", credentials.directory)
+        launcher = Launcher(args, endpoint, console, shutdown, Path(tmp) / "result.json", credentials)
         try:
             ending = launcher.run()
         except KeyboardInterrupt:  # a second Ctrl-C while the route ran
