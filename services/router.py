@@ -36,8 +36,10 @@ from services.processes import python_module
 logger = logging.getLogger("clipfix.router")
 
 PROG = "clipfix-router"
-# zenoh's own log (the Rust side): refused logins and the ACL's set-up show at these levels.
-ZENOH_LOG_LEVEL = "warn"
+# zenoh's own log (the Rust side; RUST_LOG overrides it): warnings, and every refused login,
+# which zenoh logs at debug on its accept path alone ("UsrPwd extension - Recv InitSyn.
+# Expected extension." without credentials, "... Invalid user." / "Invalid password.").
+ZENOH_LOG_LEVEL = "warn,zenoh_transport::unicast::establishment::accept=debug"
 
 
 def router_argv(endpoint: str, cell: str, users_file: Path, log_level: str) -> list[str]:
