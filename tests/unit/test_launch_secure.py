@@ -32,7 +32,8 @@ def launcher_for(credentials: CredentialSet | None, *flags: str) -> launch.Launc
     args = launch.build_parser().parse_args(list(flags))
     args.sim_cpu = None
     with Shutdown(signals=()) as shutdown:
-        return launch.Launcher(args, ENDPOINT, launch.Console(io.StringIO()), shutdown, Path("r"), credentials)
+        console = launch.Console(io.StringIO())
+        return launch.Launcher(args, ENDPOINT, console, shutdown, Path("r"), credentials)
 
 
 def argv_of(launcher: launch.Launcher) -> dict[str, list[str]]:
