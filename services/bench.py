@@ -212,6 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     y.add_argument("--scene", default=None)
     y.add_argument(
+        "--secure",
+        action="store_true",
+        help="as clipfix-launch --secure: every process a client of a router with access control",
+    )
+    y.add_argument(
         "--run-timeout-s",
         type=float,
         default=RUN_TIMEOUT_S,

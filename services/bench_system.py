@@ -43,7 +43,10 @@ gives about two reactions, and fixtures that need several iterations give
 more. All children are stopped when a run ends, on error and on Ctrl-C. As
 ``clipfix-launch`` does, the bench keeps one CPU for the sim alone (its loop
 and its bus threads) and runs itself and every other process on the rest
-(``--share-cpus``: not).
+(``--share-cpus``: not). ``--secure``: as ``clipfix-launch --secure``, a
+zenoh router with access control listens instead of the sim, and every
+process (this one too) is its client, logged in with fresh credentials: the
+measure of what the router's extra hop and checks cost.
 """
 
 from __future__ import annotations
@@ -52,17 +55,20 @@ import argparse
 import bisect
 import os
 import signal
+import tempfile
 import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
 import msgpack
 import numpy as np
 
-from common.bus import BusConfig, Inbox, ZenohBus
+from common.access import Identity, write_credentials
+from common.bus import BusConfig, Credentials, Inbox, ZenohBus
 from common.keys import Keys
 from common.messages import SCHEMA_VERSION, ArmState, ContactEvent, MPContext, SimStatus
 from services.processes import (
@@ -74,6 +80,7 @@ from services.processes import (
     spawn,
     stop_all,
 )
+from services.router import client_args, router_argv
 
 CELL = "bench"
 ARMS = ("left", "right")
@@ -380,9 +387,34 @@ def run_once(
     timeout_s: float,
     window_ms: float = MATCH_WINDOW_MS,
     sim_cpu: int | None = None,
+    secure: bool = False,
 ) -> RunResult:
-    """Fresh sim + estimator, one supervisor fixing at ``fixture``; the reactions heard."""
+    """Fresh sim + estimator, one supervisor fixing at ``fixture``; the reactions heard.
+
+    ``secure``: as ``clipfix-launch --secure``, a router with access control
+    listens and every process is its client, logged in with fresh credentials.
+    """
+    if not secure:
+        return _run_once(fixture, seed, scene, timeout_s, window_ms, sim_cpu, None)
+    with tempfile.TemporaryDirectory(prefix="clipfix-bench-") as tmp:
+        return _run_once(fixture, seed, scene, timeout_s, window_ms, sim_cpu, Path(tmp) / "credentials")
+
+
+def _run_once(
+    fixture: str,
+    seed: int,
+    scene: str | None,
+    timeout_s: float,
+    window_ms: float,
+    sim_cpu: int | None,
+    credentials_dir: Path | None,
+) -> RunResult:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
+    creds = write_credentials(credentials_dir) if credentials_dir is not None else None
+
+    def bus_args(identity: Identity) -> list[str]:
+        return ["--connect", endpoint] if creds is None else client_args(endpoint, creds, identity)
+
     keys = Keys(CELL)
     common = ["--cell", CELL, "--log-level", "WARNING", *(["--scene", scene] if scene else [])]
     children: list[Child] = []
@@ -391,13 +423,15 @@ def run_once(
     bad_states = 0
     col = Collector()
     try:
+        if creds is not None:
+            router = router_argv(endpoint, CELL, creds.users_file, "WARNING")
+            children.append(spawn("router", router, echo=None))
         children.append(
             spawn(
                 "sim",
                 python_module(
                     "services.sim_server",
-                    "--listen",
-                    endpoint,
+                    *(["--listen", endpoint] if creds is None else bus_args(Identity.SIM)),
                     "--start-fixture",
                     fixture,
                     *common,
@@ -407,9 +441,20 @@ def run_once(
             )
         )
         children.append(
-            spawn("estimator", python_module("services.estimator", "--connect", endpoint, *common), echo=None)
+            spawn(
+                "estimator",
+                python_module("services.estimator", *bus_args(Identity.ESTIMATOR), *common),
+                echo=None,
+            )
         )
-        with ZenohBus(BusConfig(connect=(endpoint,))) as bus:
+        config = (
+            BusConfig(connect=(endpoint,))
+            if creds is None
+            else BusConfig(
+                mode="client", connect=(endpoint,), credentials=Credentials.read(creds.file(Identity.VIEW))
+            )
+        )
+        with ZenohBus(config) as bus:
             if not bus.wait_alive(
                 [keys.alive("sim", "sim"), keys.alive("estimator", "estimator")], START_TIMEOUT_S
             ):
@@ -427,8 +472,7 @@ def run_once(
                     fixture,
                     "--seed",
                     str(seed),
-                    "--connect",
-                    endpoint,
+                    *bus_args(Identity.SUPERVISOR),
                     *common,
                 ),
                 echo=None,
@@ -486,6 +530,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 timeout_s=args.run_timeout_s,
                 window_ms=args.match_window_ms,
                 sim_cpu=sim_cpu,
+                secure=args.secure,
             )
             for i in range(args.runs)
         ]
@@ -522,6 +567,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "sim_cpu": sim_cpu,
         "match_window_ms": args.match_window_ms,
+        "secure": args.secure,
         "target_ms": TARGET_REACTION_P99_MS,
         # a reaction slower than the window is left out of the statistics, so it fails the target here
         "pass": reaction is not None
