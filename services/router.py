@@ -38,7 +38,8 @@ logger = logging.getLogger("clipfix.router")
 PROG = "clipfix-router"
 # zenoh's own log (the Rust side; RUST_LOG overrides it): warnings, and every refused login,
 # which zenoh logs at debug on its accept path alone ("UsrPwd extension - Recv InitSyn.
-# Expected extension." without credentials, "... Invalid user." / "Invalid password.").
+# Expected extension." without credentials, "... Invalid user." / "Invalid password."),
+# besides a line for each accepted link.
 ZENOH_LOG_LEVEL = "warn,zenoh_transport::unicast::establishment::accept=debug"
 
 
