@@ -248,7 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=None,
         help="repeatable (default: all of estimator-kill, estimator-stop, supervisor-stop, force-limit, "
-        "sim-restart, recorder-kill)",
+        "sim-restart, recorder-kill, lossy-bus)",
     )
     f.add_argument("--json", action="store_true", help="print one JSON document")
     k = sub.add_parser("_sink", help=argparse.SUPPRESS)

@@ -20,6 +20,9 @@ functions (``tests/e2e/test_faults.py``).
   the fixture over, counted as a fault, not a failed attempt, and completes.
 - ``recorder-kill``: the recorder is SIGKILLed; its record reads back, with at
   most its sync period (0.5 s) of samples missing.
+- ``lossy-bus``: Table I live (one trial a cell) over a clean bus and with 5 %
+  of the arms' states dropped (``clipfix-sim --fault-drop``): the strict
+  detection success stays within 10 points, and the estimator counts the gaps.
 - ``force-limit``: a commander pushes an arm 25 N (plus a 10 N spring) down
   onto the board. The sim's force limit (30 N for 5 ms) holds it and reports it.
 """
@@ -29,6 +32,7 @@ from __future__ import annotations
 import json
 import math
 import signal
+import subprocess
 import tempfile
 import threading
 import time
@@ -72,6 +76,8 @@ POLL_S = 0.001
 CLEAR_XYZ_M = (0.47, -0.24, 0.08)  # over bare board, clear of P4 (the right hand starts at 0.53, -0.20)
 SETTLED_S = 1.5  # sim time by which the arms rest in their start pose [s]
 RESTART_RECOVERY_S = 2.0  # sim time of a restarted sim by which the supervisor commands it again [s]
+LOSSY_MAX_POINTS = 10.0  # detection success may differ by this many points at 5 % loss
+LOSSY_TIMEOUT_S = 1800.0  # one live Table I [s]
 ROUTE_TIMEOUT_S = 300.0  # wall time for the supervisor to finish its route after a restart [s]
 ARMS = ("left", "right")
 LIMITS = SafetyLimits()
@@ -558,6 +564,47 @@ def recorder_kill() -> FaultResult:
     )
 
 
+def lossy_bus(trials: int = 1, drop: float = 0.05) -> FaultResult:
+    """Table I live, once over a clean bus and once with ``drop`` of the arms' states lost.
+
+    The success counts must stay within ``LOSSY_MAX_POINTS`` of each other; the
+    estimator reports the gaps it saw (``estimator_counted``).
+    """
+    rates: dict[str, float] = {}
+    gaps = 0
+    with tempfile.TemporaryDirectory(prefix="clipfix-lossy-") as tmp:
+        for name, extra in (("clean", []), ("lossy", ["--fault-drop", str(drop), "--fault-seed", "1"])):
+            out = Path(tmp) / name
+            argv = ["table1", "--live", "--trials", str(trials), "--out", str(out), *extra]
+            done = subprocess.run(
+                python_module("services.experiment.cli", *argv),
+                capture_output=True,
+                text=True,
+                timeout=LOSSY_TIMEOUT_S,
+            )
+            if done.returncode != 0:
+                raise RuntimeError(f"table1 --live ({name}) exited {done.returncode}: {done.stderr[-800:]}")
+            report = json.loads((out / "table1_live.json").read_text())
+            ok = report["summary"]["successes"]["live"]["cci"]["strict"]
+            rates[name] = 100.0 * ok / max(1, len(report["trials"]))
+            if name == "lossy":
+                gaps = sum(int(t.get("estimator_counted", {}).get("gaps", 0)) for t in report["trials"])
+    points = abs(rates["clean"] - rates["lossy"])
+    checks = {
+        f"strict success within {LOSSY_MAX_POINTS:g} points of the clean run": points <= LOSSY_MAX_POINTS,
+        "the estimator reported the gaps": gaps > 0,
+    }
+    return FaultResult(
+        "lossy-bus",
+        all(checks.values()),
+        None,
+        0.0,
+        f"{points:.0f} points of detection success (clean {rates['clean']:.0f} %, {drop:.0%} lost "
+        f"{rates['lossy']:.0f} %); the estimator counted {gaps} gaps",
+        {"checks": checks, "success_pct": rates, "gaps": gaps},
+    )
+
+
 SCENARIOS: dict[str, Callable[[], FaultResult]] = {
     "estimator-kill": lambda: estimator_fault(signal.SIGKILL),
     "estimator-stop": lambda: estimator_fault(signal.SIGSTOP),
@@ -565,6 +612,7 @@ SCENARIOS: dict[str, Callable[[], FaultResult]] = {
     "force-limit": force_limit,
     "sim-restart": sim_restart,
     "recorder-kill": recorder_kill,
+    "lossy-bus": lossy_bus,
 }
 
 
