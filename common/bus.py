@@ -433,8 +433,14 @@ class Bus(Protocol):
         """
         ...
 
-    def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> Declared:
-        """Call ``callback(sample_key, payload)`` for every sample on ``key`` (recorders)."""
+    def subscribe_raw(
+        self, key: str, callback: Callable[[str, bytes], None], *, inline: bool = False
+    ) -> Declared:
+        """Call ``callback(sample_key, payload)`` for every sample on ``key`` (recorders).
+
+        ``inline=True`` as for :meth:`subscribe`: on the thread that read the sample, for a
+        callback that only notes its arrival and must not wait behind a Python thread.
+        """
         ...
 
     def declare_alive(self, key: str) -> Declared:
@@ -784,12 +790,14 @@ class _BusBase:
         self._check_open()
         return self._raw_queue(key, maxlen, keep_latest)
 
-    def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> Declared:
+    def subscribe_raw(
+        self, key: str, callback: Callable[[str, bytes], None], *, inline: bool = False
+    ) -> Declared:
         def deliver(sample_key: str, data: bytes) -> None:
             self._call(sample_key, callback, sample_key, data)
 
         self._check_open()
-        return _Handle(self, self._raw_subscribe(key, deliver))
+        return _Handle(self, self._raw_subscribe(key, deliver, inline=inline))
 
     def declare_alive(self, key: str) -> Declared:
         self._check_open()

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 import tempfile
@@ -61,7 +62,7 @@ from common.messages import (
 from common.record import RecordReader
 from common.renewal import Renewer
 from common.setpoints import mp_command
-from services.processes import Child, free_port, python_module, spawn
+from services.processes import Child, free_port, python_module, sim_cpu_args, spawn
 from services.recorder import SYNC_PERIOD_S
 from sim.safety import SafetyLimits
 from sim.scene import Scene
@@ -72,7 +73,7 @@ SIGNAL_AFTER_S = 0.1  # sim time into the insertion when the fault is injected
 CLIP_FORCE_MARGIN_N = 2.0  # no clip may see more than its force at the fault plus this
 START_TIMEOUT_S = 60.0
 EVENT_TIMEOUT_S = 60.0  # wall time for the insertion to come, or the sim's reaction
-POLL_S = 0.001
+POLL_S = 0.005  # how often a wait looks again [s of wall time]
 CLEAR_XYZ_M = (0.47, -0.24, 0.08)  # over bare board, clear of P4 (the right hand starts at 0.53, -0.20)
 SETTLED_S = 1.5  # sim time by which the arms rest in their start pose [s]
 RESTART_RECOVERY_S = 2.0  # sim time of a restarted sim by which the supervisor commands it again [s]
@@ -96,7 +97,12 @@ class FaultResult:
 
 
 class Observer:
-    """Everything the scenarios look at, from the bus (thread-safe)."""
+    """Everything the scenarios look at, from the bus (thread-safe).
+
+    The 1 kHz keys wait in latest-value inboxes and are decoded only when a
+    scenario looks (``pull``): decoding 3000 messages a second in callbacks
+    here took a CPU from the processes under test.
+    """
 
     def __init__(self, bus: ZenohBus, keys: Keys) -> None:
         self.lock = threading.Lock()
@@ -104,29 +110,45 @@ class Observer:
         self.status: list[SimStatus] = []
         self.supervisor: SupervisorStatus | None = None
         self.indicator_ns = 0  # stamp of the newest indicators
-        self.renewal_ns = 0  # sim time (newest state) when the newest renewal came in
+        self.renewal_ns = 0  # the newest renewal's stamp: the sim time its sender had seen
         self.truth: list[tuple[int, np.ndarray]] = []  # (stamp, force per clip)
         self.clips: tuple[str, ...] = ()
         self.epoch = 0  # the sim instance of the newest state
         self.epochs: list[int] = []  # every sim instance seen, in order
         self.commanded_ns: dict[int, int] = {}  # per sim instance: when a commanded set-point first showed
-        bus.subscribe(keys.arm_state_all(), self._on_state, expect=ArmState)
+        self._states_in = {
+            a: bus.queue(keys.arm_state(a), maxlen=1, keep_latest=True, expect=ArmState) for a in ARMS
+        }
+        self._indicators_in = bus.queue(
+            keys.estimator_indicators(), maxlen=1, keep_latest=True, expect=Indicators
+        )
+        self._renew_in = {
+            a: bus.queue(keys.arm_renew(a), maxlen=1, keep_latest=True, expect=SetpointRenewal) for a in ARMS
+        }
         bus.subscribe(keys.sim_status(), self._on_status, expect=SimStatus)
         bus.subscribe(keys.supervisor_status(), self._on_supervisor, expect=SupervisorStatus)
-        bus.subscribe(keys.estimator_indicators(), self._on_indicators, expect=Indicators)
         bus.subscribe(keys.sim_truth(), self._on_truth, expect=ClipTruth)
-        for arm in ARMS:
-            bus.subscribe(keys.arm_renew(arm), self._on_renewal, expect=SetpointRenewal)
 
-    def _on_state(self, m: ArmState) -> None:
+    def pull(self) -> None:
+        """Take in the newest state of each arm, indicators and renewals."""
         with self.lock:
-            if m.epoch != self.epoch:  # a sim (re)started: its clock starts again
-                self.epoch = m.epoch
-                self.states.clear()
-                self.epochs.append(m.epoch)
-            if m.mp_id and m.epoch not in self.commanded_ns:
-                self.commanded_ns[m.epoch] = m.stamp_ns
-            self.states[m.arm] = m
+            for inbox in self._states_in.values():
+                if (m := inbox.try_recv()) is not None:
+                    self._take_state(m)
+            if (i := self._indicators_in.try_recv()) is not None:
+                self.indicator_ns = max(self.indicator_ns, i.stamp_ns)
+            for renewals in self._renew_in.values():
+                if (r := renewals.try_recv()) is not None:
+                    self.renewal_ns = max(self.renewal_ns, r.stamp_ns)
+
+    def _take_state(self, m: ArmState) -> None:
+        if m.epoch != self.epoch:  # a sim (re)started: its clock starts again
+            self.epoch = m.epoch
+            self.states.clear()
+            self.epochs.append(m.epoch)
+        if m.mp_id and m.epoch not in self.commanded_ns:
+            self.commanded_ns[m.epoch] = m.stamp_ns
+        self.states[m.arm] = m
 
     def _on_status(self, m: SimStatus) -> None:
         with self.lock:
@@ -136,25 +158,15 @@ class Observer:
         with self.lock:
             self.supervisor = m
 
-    def _on_indicators(self, m: Indicators) -> None:
-        with self.lock:
-            self.indicator_ns = max(self.indicator_ns, m.stamp_ns)
-
-    def _on_renewal(self, _m: SetpointRenewal) -> None:
-        with self.lock:
-            self.renewal_ns = self._now_ns()
-
     def _on_truth(self, m: ClipTruth) -> None:
         with self.lock:
             self.clips = m.clips
             self.truth.append((m.stamp_ns, m.force_n.copy()))
 
-    def _now_ns(self) -> int:
-        return min((s.stamp_ns for s in self.states.values()), default=0)
-
     def now_s(self) -> float:
+        self.pull()
         with self.lock:
-            return self._now_ns() * 1e-9
+            return min((s.stamp_ns for s in self.states.values()), default=0) * 1e-9
 
     def held(self, codes: tuple[str, ...]) -> list[SimStatus]:
         with self.lock:
@@ -181,6 +193,7 @@ class Observer:
 
     def pushing(self) -> dict[str, float]:
         """Each arm's feed-forward force now [N]."""
+        self.pull()
         with self.lock:
             return {a: float(np.linalg.norm(s.O_F_ff_K[:3])) for a, s in self.states.items()}
 
@@ -236,6 +249,16 @@ def fault_cell(*names: str) -> Iterator[FaultCell]:
             *common,
         ),  # fmt: skip
     }
+    # The CPUs as clipfix-launch lays them out: the sim alone on the last one, spinning,
+    # everyone else (this process too) on the rest.
+    mine = _affinity()
+    rest: list[str] = []
+    if mine is not None and len(mine) >= 2:
+        argv["sim"] += sim_cpu_args(mine[-1])
+        rest = ["taskset", "-c", ",".join(str(c) for c in mine[:-1])]
+        for name in ("estimator", "vision", "supervisor"):
+            argv[name] = rest + argv[name]
+        os.sched_setaffinity(0, mine[:-1])
     children: dict[str, Child] = {}
     bus = ZenohBus(BusConfig(connect=(endpoint,)))
     try:
@@ -258,6 +281,8 @@ def fault_cell(*names: str) -> Iterator[FaultCell]:
         for child in children.values():
             child.stop()
         bus.close()
+        if mine is not None:
+            os.sched_setaffinity(0, mine)
 
 
 def _wait_sim(seen: Observer, dt_s: float, what: str) -> None:
@@ -275,6 +300,14 @@ def _wait_hold(seen: Observer, code: str) -> SimStatus:
             other = [f"{m.code}: {m.message}" for m in seen.status if m.level != "info"]
         raise TimeoutError(f"{exc}; the sim reported instead: {other or 'nothing'}") from None
     return seen.held((code,))[0]
+
+
+def _affinity() -> list[int] | None:
+    """The CPUs this process may run on (None where Linux affinity is not available)."""
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return None
 
 
 def _into_insertion(cell: FaultCell) -> float:
@@ -330,6 +363,7 @@ def estimator_fault(sig: signal.Signals = signal.SIGKILL) -> FaultResult:
             lambda: bool(seen.held(("estimator_lost",))), EVENT_TIMEOUT_S, "the sim's estimator watchdog"
         )
         hold = seen.held(("estimator_lost",))[0]
+        seen.pull()
         with seen.lock:
             last_indicator_ns = seen.indicator_ns
         reaction_ms = (hold.stamp_ns - last_indicator_ns) * 1e-6
@@ -341,7 +375,8 @@ def estimator_fault(sig: signal.Signals = signal.SIGKILL) -> FaultResult:
         result = _supervisor_json(cell.children["supervisor"])
     outcome = _fault_outcome(result)
     checks = {
-        "reaction within the limit (+1 tick for the indicators' way)": reaction_ms <= limit_ms + 1.5,
+        "reaction within the limit (+1 tick: the hold follows the tick that found it)": reaction_ms
+        <= limit_ms + 1.5,
         "both arms held, no feed-forward": all(v < 1e-9 for v in pushing.values()) and len(pushing) == 2,
         "clip force at most its force at the fault + 2 N": clip_after <= clip_at_fault + CLIP_FORCE_MARGIN_N,
         "the supervisor reported the fault": outcome == "fault: estimator_lost",
@@ -374,6 +409,7 @@ def supervisor_stall() -> FaultResult:
             lambda: len(seen.held(("setpoint_expired",))) >= 1, EVENT_TIMEOUT_S, "the set-point deadline"
         )
         holds = seen.held(("setpoint_expired",))
+        seen.pull()
         with seen.lock:
             renewal_ns = seen.renewal_ns
         # The deadline runs from the last renewal or the last switch (a reflex the estimator
@@ -437,6 +473,7 @@ def force_limit() -> FaultResult:
                     GripperCommand(stamp_ns=0, seq=1, arm=arm, commander="faults", grasp=False)
                 )
             _wait_sim(seen, 0.3, "the grippers to open")
+            seen.pull()
             with seen.lock:
                 start = np.array(seen.states["right"].O_T_EE[12:15])
             # In 5 mm steps, 20 ms of sim time apart: a jump would trip the spring limit.
@@ -496,17 +533,32 @@ def sim_restart() -> FaultResult:
         old_sim = cell.children["sim"]
         old_sim.signal_group(signal.SIGKILL)
         old_sim.stop()
+        seen.pull()
         with seen.lock:
             first_epoch = seen.epoch
         cell.children["sim"] = spawn("sim", cell.argv["sim"], echo=None)
-        wait_until(lambda: seen.epoch != first_epoch, EVENT_TIMEOUT_S, "the restarted sim's states")
+        wait_until(
+            lambda: seen.now_s() >= 0 and seen.epoch != first_epoch,
+            EVENT_TIMEOUT_S,
+            "the restarted sim's states",
+        )
+        seen.pull()
         with seen.lock:
             new_epoch = seen.epoch
-        wait_until(lambda: new_epoch in seen.commanded_ns, EVENT_TIMEOUT_S, "the supervisor's set-points")
+        wait_until(
+            lambda: seen.now_s() >= 0 and new_epoch in seen.commanded_ns,
+            EVENT_TIMEOUT_S,
+            "the supervisor's set-points",
+        )
         # Sim time of the new instance, from its start to the supervisor's first set-point in force.
         reaction_ms = seen.commanded_ns[new_epoch] * 1e-6
         result = _supervisor_json(cell.children["supervisor"], timeout_s=ROUTE_TIMEOUT_S)
         estimator_alive = cell.children["estimator"].alive()
+        with seen.lock:
+            reports = [
+                f"{m.stamp_ns * 1e-9:.3f} s {m.code}: {m.message}" for m in seen.status if m.level != "info"
+            ]
+        sup_log = cell.children["supervisor"].lines[-8:]
     fixtures = (result or {}).get("fixtures") or [{}]
     outcome = str(fixtures[-1].get("outcome", "no result"))
     faults = int(fixtures[-1].get("faults", 0))
@@ -522,7 +574,13 @@ def sim_restart() -> FaultResult:
         round(reaction_ms, 2),
         limit_ms,
         "the attempt in progress (started over, counted as a fault); nothing else",
-        {"checks": checks, "supervisor_outcome": outcome, "faults": faults},
+        {
+            "checks": checks,
+            "supervisor_outcome": outcome,
+            "faults": faults,
+            "sim_reports": reports,
+            "supervisor_log": sup_log,
+        },  # fmt: skip
     )
 
 

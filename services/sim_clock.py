@@ -262,6 +262,12 @@ class LockstepBarrier:
                 left = min(p.patience_s for p in waiting) - elapsed
                 self._cv.wait(min(left, COMMANDS_POLL_S if commands_due else WAKE_S))
 
+    def estimator_took(self, tick: int) -> bool:
+        """Whether the estimator's indicators of ``tick`` (or a later one) are in (False without one)."""
+        with self._cv:
+            p = self.parties.get(ESTIMATOR)
+            return p is not None and not p.gone and p.seq >= tick
+
     def acked(self, tick: int) -> list[str]:
         """The every-tick followers whose own acks cover ``tick`` (not a stall, not gone)."""
         with self._cv:

@@ -29,6 +29,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
+import msgpack
 import numpy as np
 
 from common.bus import (
@@ -292,9 +293,15 @@ class SimServer:
             for a in self.arms
         }
         self.safety = SafetyMonitor(self.arms, limits or SafetyLimits(), period)
-        # The estimator watchdog needs only the indicators' arrival, not their
-        # content: raw, so that the sim decodes none of the 1000 a second.
-        self._indicators_sub = bus.subscribe_raw(keys.estimator_indicators(), self._on_indicators)
+        # The estimator watchdog needs only the indicators' arrival, not their content:
+        # raw, so that the sim decodes none of the 1000 a second, and inline, so that
+        # no Python thread's lag reads as the estimator's. On the lock-step clock the
+        # barrier knows which ticks the estimator took (see run()).
+        self._indicators_sub = (
+            None
+            if lockstep
+            else bus.subscribe_raw(keys.estimator_indicators(), self._on_indicators, inline=True)
+        )
         for detector in EVENTS_FROM_START:
             self._listen_for(detector)
         self.reflexes: Reflexes[Prepared] = Reflexes()
@@ -381,9 +388,19 @@ class SimServer:
         self.status(level, code, text, arm=arm)
 
     # ---------------------------------------------------------------- safety
-    def _on_indicators(self, _key: str, _data: bytes) -> None:
-        """Bus thread: the estimator's indicators came in (the watchdog's input)."""
-        self.safety.indicators(self.runner.time_s)
+    def _on_indicators(self, _key: str, data: bytes) -> None:
+        """Bus thread: the estimator's indicators came in (the watchdog's input).
+
+        What counts is the tick they judged (their ``stamp_ns``), read off the msgpack
+        map without the schema's checks (a few microseconds on the network thread). A
+        stamp ahead of the sim's clock counts as now: a forged one cannot buy silence.
+        """
+        try:
+            stamp = msgpack.unpackb(data).get("stamp_ns")
+        except Exception:  # noqa: BLE001  (any bad payload: not the estimator speaking)
+            return
+        if isinstance(stamp, int) and not isinstance(stamp, bool):
+            self.safety.indicators(min(stamp * 1e-9, self.runner.time_s))
 
     def _switch(self, ready: Prepared) -> bool:
         """Switch ``ready`` in unless its target jumps too far (then hold); whether it was."""
@@ -714,6 +731,8 @@ class SimServer:
                 self._barrier.wait(self.runner.tick_count, shape_seq, self._drain_commands, stop)
                 for follower in self._barrier.acked(self.runner.tick_count):
                     self.safety.confirmed(follower, self.runner.time_s)
+                if self._barrier.estimator_took(self.runner.tick_count):
+                    self.safety.indicators(self.runner.time_s)
             self._check_safety(snaps)
             done = time.perf_counter()
             for cmd in fired:  # after the tick's state is out: the report must not delay it
@@ -818,7 +837,8 @@ class SimServer:
         )
 
     def close(self) -> None:
-        self._indicators_sub.undeclare()
+        if self._indicators_sub is not None:
+            self._indicators_sub.undeclare()
         self._watch.undeclare()
         if self._barrier is not None:
             self._barrier.close()
