@@ -14,6 +14,7 @@ import time
 from collections.abc import Iterable
 
 from common.bus import Bus, Publisher
+from common.errors import ClipFixError
 from common.keys import Keys
 from common.messages import SetpointRenewal
 
@@ -68,7 +69,10 @@ class Renewer:
 
         def loop() -> None:
             while not self._stop.wait(every_s):
-                self.renew()
+                try:
+                    self.renew()
+                except ClipFixError:  # the bus closed under it: its owner is done
+                    return
 
         self.renew()
         self._thread = threading.Thread(target=loop, name=f"renew-{self.commander}", daemon=True)

@@ -110,7 +110,7 @@ class Observer:
         self.status: list[SimStatus] = []
         self.supervisor: SupervisorStatus | None = None
         self.indicator_ns = 0  # stamp of the newest indicators
-        self.renewal_ns = 0  # the newest renewal's stamp: the sim time its sender had seen
+        self.renewal_ns = 0  # the sim time the newest renewal came in at
         self.truth: list[tuple[int, np.ndarray]] = []  # (stamp, force per clip)
         self.clips: tuple[str, ...] = ()
         self.epoch = 0  # the sim instance of the newest state
@@ -122,24 +122,25 @@ class Observer:
         self._indicators_in = bus.queue(
             keys.estimator_indicators(), maxlen=1, keep_latest=True, expect=Indicators
         )
-        self._renew_in = {
-            a: bus.queue(keys.arm_renew(a), maxlen=1, keep_latest=True, expect=SetpointRenewal) for a in ARMS
-        }
+        for a in ARMS:  # 20 Hz each: a callback notes the sim time each one came in at
+            bus.subscribe(keys.arm_renew(a), self._on_renewal, expect=SetpointRenewal)
         bus.subscribe(keys.sim_status(), self._on_status, expect=SimStatus)
         bus.subscribe(keys.supervisor_status(), self._on_supervisor, expect=SupervisorStatus)
         bus.subscribe(keys.sim_truth(), self._on_truth, expect=ClipTruth)
 
     def pull(self) -> None:
-        """Take in the newest state of each arm, indicators and renewals."""
+        """Take in the newest state of each arm and indicators."""
         with self.lock:
             for inbox in self._states_in.values():
                 if (m := inbox.try_recv()) is not None:
                     self._take_state(m)
             if (i := self._indicators_in.try_recv()) is not None:
                 self.indicator_ns = max(self.indicator_ns, i.stamp_ns)
-            for renewals in self._renew_in.values():
-                if (r := renewals.try_recv()) is not None:
-                    self.renewal_ns = max(self.renewal_ns, r.stamp_ns)
+
+    def _on_renewal(self, _m: SetpointRenewal) -> None:
+        self.pull()
+        with self.lock:
+            self.renewal_ns = min((s.stamp_ns for s in self.states.values()), default=0)
 
     def _take_state(self, m: ArmState) -> None:
         if m.epoch != self.epoch:  # a sim (re)started: its clock starts again

@@ -180,8 +180,9 @@ class SafetyMonitor:
                 f"for {lim.sustain_s * 1e3:.0f} ms",
             )
         if pushing:
-            last = max(self._heard.get(commander, -math.inf), self._confirmed.get(commander, -math.inf),
-                       self._switched[arm])  # fmt: skip
+            # From the commander's own last word: a reflex the sim fired for it since
+            # (the set-point it armed) buys it no time.
+            last = max(self._heard.get(commander, -math.inf), self._confirmed.get(commander, -math.inf))
             if now_s - last > lim.setpoint_validity_s:
                 return Violation(
                     arm,

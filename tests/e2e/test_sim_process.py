@@ -71,8 +71,13 @@ def listen(bus, keys) -> Collector:  # type: ignore[no-untyped-def]
 
 
 def commanded_cell(sim_factory, bus_to):  # type: ignore[no-untyped-def]
-    """A free-running sim, a bus to it that listens to it, and this test alive as its commander."""
-    cell = sim_factory("--clock", "free")
+    """A free-running sim, a bus to it that listens to it, and this test alive as its commander.
+
+    The sim's set-point deadline and estimator watchdog are off: there is no
+    estimator here, and these tests are about commands and reflexes, not about
+    a silent commander (tests/e2e/test_faults.py is).
+    """
+    cell = sim_factory("--clock", "free", "--setpoint-validity-ms", "inf", "--estimator-timeout-ms", "inf")
     bus = bus_to(cell)
     c = listen(bus, cell.keys)
     bus.declare_alive(cell.keys.alive("commander", COMMANDER))
@@ -115,7 +120,8 @@ def test_the_sim_publishes_both_arms_libfranka_state_every_millisecond(sim_facto
 
 
 def test_a_push_commanded_over_zenoh_snaps_the_cable_into_the_clip(sim_factory, bus_to) -> None:
-    cell = sim_factory("--start-fixture", "P4", "--clock", "free")
+    # This test is the commander and renews nothing: the set-point deadline is off.
+    cell = sim_factory("--start-fixture", "P4", "--clock", "free", "--setpoint-validity-ms", "inf")
     bus = bus_to(cell)
     lines: list[str] = []
     obs = run_demo(bus, cell.keys, frame_of("P4"), params(), lines)
@@ -229,7 +235,16 @@ def test_a_commander_that_dies_makes_the_arms_stop_pushing_and_hold(sim_factory,
     c = listen(bus, cell.keys)
     stub = spawn(
         "stub",
-        python_module("tests.e2e.commander_stub", "--connect", cell.endpoint, "--cell", cell.keys.cell),
+        # At the fixture the cable starts at: a set-point far from the hands is refused (target_jump).
+        python_module(
+            "tests.e2e.commander_stub",
+            "--connect",
+            cell.endpoint,
+            "--cell",
+            cell.keys.cell,
+            "--fixture",
+            "P1",
+        ),
         echo=None,
     )
     try:

@@ -60,6 +60,7 @@ def test_a_target_jump_beyond_the_limit_is_refused_and_one_within_it_is_not() ->
 
 def test_a_pushing_set_point_expires_without_its_commander_and_a_renewal_keeps_it() -> None:
     m = monitor(setpoint_validity_s=0.2)
+    m.heard("sup", 0.0)  # its command
     m.switched("left", 0.0, 0.0)
     assert quiet(m, 0.15, pushing=True) is None
     m.heard("sup", 0.15)
@@ -76,6 +77,7 @@ def test_a_set_point_without_force_never_expires() -> None:
 
 def test_another_commanders_renewal_does_not_keep_a_set_point() -> None:
     m = monitor(setpoint_validity_s=0.2)
+    m.heard("sup", 0.0)
     m.switched("left", 0.0, 0.0)
     m.heard("rogue", 0.25)
     v = quiet(m, 0.3, pushing=True)
@@ -97,6 +99,14 @@ def test_the_estimator_watchdog_holds_an_armed_arm_when_the_indicators_stop() ->
     assert quiet(m, 0.115, reflex_armed=True) is None
     v = quiet(m, 0.125, reflex_armed=True)
     assert v is not None and v.code == "estimator_lost"
+
+
+def test_a_reflex_fired_for_a_silent_commander_does_not_extend_its_deadline() -> None:
+    m = monitor(setpoint_validity_s=0.2)
+    m.heard("sup", 0.0)
+    m.switched("left", 0.0, 0.15)  # the sim fired the set-point it had armed
+    v = quiet(m, 0.25, pushing=True)
+    assert v is not None and v.code == "setpoint_expired"
 
 
 def test_the_estimator_watchdog_ignores_silence_without_an_armed_reflex() -> None:
