@@ -24,7 +24,10 @@ def cli(cell, *args: str) -> subprocess.CompletedProcess[str]:
 def test_status_reports_the_running_supervisor_and_abort_stops_it_with_forces_off(
     sim_factory, bus_to
 ) -> None:
-    cell = sim_factory("--start-fixture", "P4")  # real-time clock: the run lasts
+    # Real-time clock: the run lasts. The estimator watchdog is off: each CLI call starts a
+    # Python process, and on two cores that can keep the estimator off the CPU for 20 ms
+    # while a reflex is armed (the watchdog's own tests: tests/e2e/test_faults.py).
+    cell = sim_factory("--start-fixture", "P4", "--estimator-timeout-ms", "inf")
     bus = bus_to(cell)
     seen: list[SupervisorStatus] = []
     bus.subscribe(cell.keys.supervisor_status(), seen.append, expect=SupervisorStatus)
