@@ -60,7 +60,7 @@ from common.messages import (
     decode,
 )
 from common.record import RecordReader
-from common.renewal import Renewer
+from common.renewal import RENEW_EVERY_S, Renewer
 from common.setpoints import mp_command
 from services.processes import Child, free_port, python_module, sim_cpu_args, spawn
 from services.recorder import SYNC_PERIOD_S
@@ -286,6 +286,11 @@ def fault_cell(*names: str) -> Iterator[FaultCell]:
             os.sched_setaffinity(0, mine)
 
 
+def _both_held(pushing: dict[str, float]) -> bool:
+    """Whether both arms report no feed-forward force (``Observer.pushing``)."""
+    return len(pushing) == len(ARMS) and all(v < 1e-9 for v in pushing.values())
+
+
 def _wait_sim(seen: Observer, dt_s: float, what: str) -> None:
     """Wait until ``dt_s`` of sim time has passed from now."""
     end = seen.now_s() + dt_s
@@ -378,7 +383,7 @@ def estimator_fault(sig: signal.Signals = signal.SIGKILL) -> FaultResult:
     checks = {
         "reaction within the limit (+1 tick: the hold follows the tick that found it)": reaction_ms
         <= limit_ms + 1.5,
-        "both arms held, no feed-forward": all(v < 1e-9 for v in pushing.values()) and len(pushing) == 2,
+        "both arms held, no feed-forward": _both_held(pushing),
         "clip force at most its force at the fault + 2 N": clip_after <= clip_at_fault + CLIP_FORCE_MARGIN_N,
         "the supervisor reported the fault": outcome == "fault: estimator_lost",
     }
@@ -423,9 +428,9 @@ def supervisor_stall() -> FaultResult:
     outcome = _fault_outcome(result)
     checks = {
         "held at the deadline (after the last renewal, within one renewal period)": (
-            limit_ms - 1.0 <= reaction_ms <= limit_ms + 1e3 * 0.05 + 1.5
+            limit_ms - 1.0 <= reaction_ms <= limit_ms + RENEW_EVERY_S * 1e3 + 1.5
         ),
-        "both arms held, no feed-forward": all(v < 1e-9 for v in pushing.values()) and len(pushing) == 2,
+        "both arms held, no feed-forward": _both_held(pushing),
         "the supervisor reported the fault once resumed": outcome == "fault: setpoint_expired",
     }
     return FaultResult(
