@@ -453,6 +453,18 @@ def message_kinds() -> dict[str, type[Message]]:
     return dict(_KINDS)
 
 
+def field_shape(f: dataclasses.Field[Any]) -> tuple[int, ...]:
+    """The declared shape of an array field of a kind (-1: any length); () for a scalar field."""
+    spec = f.metadata.get(_SPEC)
+    return spec.shape if isinstance(spec, _ArraySpec) else ()
+
+
+def field_choices(f: dataclasses.Field[Any]) -> tuple[Any, ...] | None:
+    """The values a scalar field of a kind may take (``scalar(choices=...)``); None: any."""
+    spec = f.metadata.get(_SPEC)
+    return spec.choices if isinstance(spec, _ScalarSpec) else None
+
+
 # --------------------------------------------------------------------------- encode / decode
 
 
