@@ -1,16 +1,18 @@
 """The recorder process: every sample on a cell's keys, as received, into one record file.
 
 It subscribes raw to ``clipfix/<cell>/**`` and writes each sample with its time
-of receipt in the format of ``common.record``. The zenoh callback only appends
+of receipt in the format of ``common.record`` (``.cfxrec``) or, with ``--format
+mcap``, as an MCAP file that Foxglove opens (``common.record_mcap``). The zenoh callback only appends
 to a bounded in-memory queue; the main thread writes the queue out every
 50 ms, so a slow disk never holds up the bus. If the queue is full the sample is
 dropped and counted; the counts per key are logged at exit. The file is synced
 to disk (flush, fsync) so that every sample is on disk within 0.5 s of its
 receipt, and at exit: a crash, even a SIGKILL or a power cut, loses at most
 the last 0.5 s, and the file reads back (a record cut mid-write is reported
-and ignored by ``common.record.RecordReader``).
+and ignored by either reader).
 
     clipfix-recorder --cell cell0 --out run.cfxrec --connect tcp/127.0.0.1:7447
+    clipfix-recorder --cell cell0 --out run.mcap --connect tcp/127.0.0.1:7447   # MCAP, by the suffix
 
 Exit codes: 0 stopped by SIGINT or SIGTERM, everything written; 2 bad
 arguments, or ``--out`` cannot be created (exists, no such folder); 4 writing
@@ -32,6 +34,8 @@ from common.errors import ClipFixError, ConfigError
 from common.files import WriteFailed
 from common.keys import Keys
 from common.record import RecordWriter
+from common.record_mcap import McapRecordWriter
+from common.records import RecordSink
 
 logger = logging.getLogger("clipfix.recorder")
 
@@ -41,6 +45,7 @@ SYNC_PERIOD_S = 0.5  # longest time from a sample's receipt to its being on disk
 # Samples the queue holds before it drops: ~10 s of a cell at ~5000 samples/s
 # (two arms' state, ground truth, indicators), a few tens of MB.
 MAX_QUEUE = 50_000
+FORMATS = ("cfxrec", "mcap")
 
 
 class Recorder:
@@ -56,7 +61,7 @@ class Recorder:
 
     def __init__(
         self,
-        writer: RecordWriter,
+        writer: RecordSink,
         max_queue: int = MAX_QUEUE,
         *,
         sync_period_s: float = SYNC_PERIOD_S,
@@ -155,6 +160,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
     p.add_argument("--out", required=True, metavar="FILE", help="record file to create")
+    p.add_argument(
+        "--format",
+        choices=FORMATS,
+        help="cfxrec (common/record.py) or mcap (common/record_mcap.py; docs/mcap.md); "
+        "default: mcap if FILE ends in .mcap, else cfxrec",
+    )
     p.add_argument("--note", default="", help="free text stored in the file's header")
     p.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
     p.add_argument(
@@ -168,13 +179,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def open_writer(
+    out: str, cell: str, note: str, fmt: str | None, *, overwrite: bool
+) -> RecordWriter | McapRecordWriter:
+    """The writer of ``fmt`` (None: by ``out``'s suffix, ``.mcap`` or else ``.cfxrec``)."""
+    if fmt is None:
+        fmt = "mcap" if out.lower().endswith(".mcap") else "cfxrec"
+    if fmt == "mcap":
+        return McapRecordWriter(out, cell, note, overwrite=overwrite)
+    return RecordWriter(out, cell, note, overwrite=overwrite)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     start_logging(args.log_level)
     try:
         keys = Keys(args.cell)
         bus_config = BusConfig.from_args(args)
-        writer = RecordWriter(args.out, args.cell, args.note, overwrite=args.overwrite)
+        writer = open_writer(args.out, args.cell, args.note, args.format, overwrite=args.overwrite)
     except ClipFixError as exc:
         return refuse("clipfix-recorder", exc)
     except WriteFailed as exc:
@@ -182,9 +204,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_WRITE_FAILED
     recorder = Recorder(writer, args.max_queue)
     logger.info(
-        "recording %s to %s (queue %d samples, on disk within %g s)",
+        "recording %s to %s as %s (queue %d samples, on disk within %g s)",
         keys.everything(),
         args.out,
+        type(writer).__name__,
         args.max_queue,
         SYNC_PERIOD_S,
     )

@@ -1,7 +1,8 @@
 """Offline replay: run a recording through the estimator again and check it against what it published.
 
-``clipfix-replay FILE`` reads a ``common.record`` file, feeds every ``arm_state``
-and ``mp_context`` sample, in recorded order, through a fresh ``TickAssembler``,
+``clipfix-replay FILE`` reads a recording (``.cfxrec`` or MCAP, through
+``common.records.open_record``: the same samples, byte for byte), feeds every
+``arm_state`` and ``mp_context`` sample, in recorded order, through a fresh ``TickAssembler``,
 runs a fresh ``ContactEstimator`` over the resulting ticks with the very
 functions the estimator process uses (``services.estimator.step``,
 ``indicators_of``, ``contact_event_of``) and compares with the ``indicators``
@@ -86,7 +87,7 @@ from common.messages import (
     MPContext,
     decode,
 )
-from common.record import RecordReader
+from common.records import open_record
 from services.core.estimator import DETECTORS, ContactEstimator, EstimatorConfig, Output, Phase
 from services.estimator import contact_event_of, indicators_of, step
 from services.ticks import CONTEXTS_KEPT, Tick, TickAssembler
@@ -513,7 +514,7 @@ def replay(path: str | Path, config: EstimatorConfig | None = None) -> ReplayRes
     """Replay a recording through the estimator and compare with what it published online.
 
     Args:
-        path: a ``common.record`` file.
+        path: a recording, ``.cfxrec`` or MCAP (``common.records.open_record``).
         config: the estimator's parameters; must be those of the online run
             (default: ``EstimatorConfig()``, the estimator's defaults).
 
@@ -522,7 +523,7 @@ def replay(path: str | Path, config: EstimatorConfig | None = None) -> ReplayRes
         ConfigError: the header's cell is not a valid key segment.
     """
     wall0 = time.perf_counter()
-    reader = RecordReader(path)
+    reader = open_record(path)
     router = _Router(Keys(reader.header.cell))
     # Is there anything online to compare with? (stops at the first indicators)
     compared = any(router.kind(rec.key) is _Kind.INDICATORS for rec in reader)
@@ -685,7 +686,7 @@ def report_text(r: ReplayResult) -> str:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="clipfix-replay", description=__doc__.split("\n\n")[0])
-    p.add_argument("file", metavar="FILE", help="a recording made by clipfix-recorder")
+    p.add_argument("file", metavar="FILE", help="a recording made by clipfix-recorder (.cfxrec or MCAP)")
     p.add_argument("--json", action="store_true", help="print the report as one JSON document")
     d = EstimatorConfig()
     g = p.add_argument_group("estimator parameters (must be those of the online run)")
