@@ -529,11 +529,14 @@ class McapRecordReader:
             except StopIteration:
                 break
             except _READ_ERRORS as exc:
-                if f.tell() < size:  # stopped before the end: damage, not a cut
+                now = os.fstat(f.fileno()).st_size
+                # Stopped before the end: damage, not a cut; unless the file grew while it
+                # was read (a recorder still writing it), whose end is then a chunk in progress.
+                if f.tell() < now and now == size:
                     raise RecordError(
                         self.path, f"corrupt after byte {good_end}: {exc or type(exc).__name__}"
                     ) from None
-                self.truncated_bytes = size - good_end
+                self.truncated_bytes = max(now - good_end, 0)
                 logger.warning(
                     "%s: not closed by its writer (cut short?): %d bytes after byte %d ignored "
                     "(the %d records before are good)",
