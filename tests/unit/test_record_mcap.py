@@ -32,6 +32,7 @@ from common.record_mcap import (
 )
 from common.records import open_record
 from services.record import export_mcap, main
+from services.replay import main as replay_main
 from services.replay import replay
 from tests.e2e.test_replay import synthetic_run
 from tests.unit.test_messages import MAKERS, SEED
@@ -308,3 +309,18 @@ def test_the_export_command_refuses_a_missing_input_or_an_existing_output_with_e
     assert main(["export", str(tmp_path / "in.mcap"), "--mcap", str(tmp_path / "o.mcap"), "--overwrite"]) == 0
     assert "records in" in capsys.readouterr().out
     assert list(open_record(tmp_path / "o.mcap")) == list(open_record(tmp_path / "in.mcap"))
+
+
+def test_replay_refuses_a_file_of_neither_format_or_a_damaged_mcap_with_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "notes.txt").write_text("hello")
+    assert replay_main([str(tmp_path / "notes.txt")]) == 2
+    assert "not a recording" in capsys.readouterr().err
+    write_mcap(tmp_path / "r.mcap", kind_records(), sync_every=10)
+    data = bytearray((tmp_path / "r.mcap").read_bytes())
+    data[len(data) // 2 : len(data) // 2 + 8] = bytes(8)
+    (tmp_path / "bad.mcap").write_bytes(bytes(data))
+    assert replay_main([str(tmp_path / "bad.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("clipfix-replay: ") and "bad.mcap" in err and len(err.splitlines()) == 1
