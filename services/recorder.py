@@ -2,9 +2,10 @@
 
 It subscribes raw to ``clipfix/<cell>/**`` and writes each sample with its time
 of receipt in the format of ``common.record`` (``.cfxrec``) or, with ``--format
-mcap``, as an MCAP file that Foxglove opens (``common.record_mcap``). The zenoh callback only appends
-to a bounded in-memory queue; the main thread writes the queue out every
-50 ms, so a slow disk never holds up the bus. If the queue is full the sample is
+mcap`` or an ``--out`` ending in ``.mcap``, as an MCAP file that Foxglove opens
+(``common.record_mcap``; docs/mcap.md). The zenoh callback only appends to a
+bounded in-memory queue; the main thread writes the queue out every 50 ms, so
+a slow disk never holds up the bus. If the queue is full the sample is
 dropped and counted; the counts per key are logged at exit. The file is synced
 to disk (flush, fsync) so that every sample is on disk within 0.5 s of its
 receipt, and at exit: a crash, even a SIGKILL or a power cut, loses at most
@@ -163,7 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--format",
         choices=FORMATS,
-        help="cfxrec (common/record.py) or mcap (common/record_mcap.py; docs/mcap.md); "
+        help="cfxrec (common/record.py) or mcap (common/record_mcap/; docs/mcap.md); "
         "default: mcap if FILE ends in .mcap, else cfxrec",
     )
     p.add_argument("--note", default="", help="free text stored in the file's header")
