@@ -130,6 +130,7 @@ def _render(args: argparse.Namespace, backend: str, chosen_here: bool) -> int:
         raise
     except Exception as exc:  # the OpenGL layer's own errors: no context on this backend
         raise gl.fall_back(backend, chosen_here, exc) from None
+    ready = time.monotonic()
     logger.info(
         "%s: %d records, %d true shapes (%d points), fixtures %s; rendering %s with %s at %dx%d, %g fps",
         args.record,
@@ -165,8 +166,9 @@ def _render(args: argparse.Namespace, backend: str, chosen_here: bool) -> int:
     done = time.monotonic()
     print(
         f"{sink.path}: {sink.frames} frames ({pictures} pictures), sim time {first_s:.3f} to {last_s:.3f} s, "
-        f"{args.width}x{args.height} at {args.fps:g} fps; read {scanned - started:.1f} s, "
-        f"rendered {done - scanned:.1f} s ({(done - scanned) / pictures * 1e3:.0f} ms a picture, {backend})"
+        f"{args.width}x{args.height} at {args.fps:g} fps; scan {scanned - started:.1f} s, model and "
+        f"{backend} context {ready - scanned:.1f} s, render {done - ready:.1f} s "
+        f"({(done - ready) / pictures * 1e3:.0f} ms a picture)"
     )
     return 0
 
