@@ -34,7 +34,7 @@ CLIP_ELEVATION_DEG = -15.0
 CLIP_DISTANCE_M = 0.14
 BOARD_AZIMUTH_DEG = 180.0  # from in front of the board, towards the arms' bases
 BOARD_ELEVATION_DEG = -50.0
-BOARD_DISTANCE_M = 1.2
+BOARD_DISTANCE_M = 0.9
 CABLE_RGBA = np.array([0.9, 0.3, 0.1, 1.0], dtype=np.float32)  # the sim's flexcomp colour
 MULTISAMPLES = 4
 # The arms' opacity: the hands hang over the clip they work at, and shown solid they
