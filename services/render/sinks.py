@@ -13,6 +13,7 @@ from common.files import WriteFailed
 
 VIDEO_SUFFIXES = (".mp4",)
 PNG_PATTERN = "frame_{:05d}.png"
+PNG_GLOB = "frame_*.png"
 CODEC = "libx264"
 PIXEL_FORMAT = "yuv420p"  # what every player reads; needs even width and height
 QUALITY = 8  # imageio-ffmpeg's 0..10 scale
@@ -49,6 +50,9 @@ def open_sink(out: str | Path, fps: float, width: int, height: int) -> FrameSink
 def _sink(out: str | Path, fps: float, width: int, height: int, *, make: bool) -> FrameSink | None:
     p = Path(out)
     if str(out).endswith("/") or p.is_dir():
+        if p.is_dir() and next(p.glob(PNG_GLOB), None) is not None:
+            # Frames of an earlier, longer render would stay behind the new ones.
+            raise ConfigError("out", str(out), "must be a new or an empty directory: it holds frames already")
         return PngSink(p) if make else None
     if p.suffix.lower() in VIDEO_SUFFIXES:
         if width % 2 or height % 2:

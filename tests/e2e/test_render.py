@@ -207,6 +207,10 @@ def test_an_unknown_fixture_a_bad_size_or_output_is_refused(recorded: RenderRun,
     assert_refused(render(rec, "--out", tmp_path / "x.avi"), 2, ".mp4")
     assert_refused(render(rec, "--out", out, "--camera", "top"), 2, "camera='top'")
     assert not out.exists()
+    used = tmp_path / "used"
+    used.mkdir()
+    (used / "frame_00000.png").write_bytes(b"")
+    assert_refused(render(rec, "--out", f"{used}/"), 2, "holds frames already")
 
 
 def test_without_a_working_egl_it_falls_back_to_osmesa_or_says_neither_renders(
