@@ -261,7 +261,19 @@ class ArmController:
 
     def torques(self, now_s: float, dt_s: float, kin: ArmKinematics) -> np.ndarray:
         """Joint torques (7,) for this tick; also updates ``ff_wrench_world``."""
-        pos_m, rot = kin.pos_m, kin.rot
+        sp = self.advance(now_s, dt_s, kin.pos_m, kin.rot)
+        wrench = task_wrench(sp, kin.pos_m, kin.rot, kin.twist)
+        return joint_torques(kin.jac, kin.jac_pinv_t, wrench, kin.q, kin.dq, self.q_rest, kin.bias)
+
+    def advance(self, now_s: float, dt_s: float, pos_m: np.ndarray, rot: np.ndarray) -> ImpedanceSetpoint:
+        """The set-point in force this tick, moved on to ``now_s``: its target, feed-forward and gains.
+
+        Moves a velocity set-point's target by one tick (``dt_s``, never more than
+        ``MAX_TARGET_LEAD_M`` ahead of the hand at ``pos_m``), evaluates the force
+        profile, and updates ``spring_n`` and ``ff_wrench_world``. The sim's law turns it
+        into torques (:meth:`torques`); a real arm's bridge hands it to the robot's own
+        impedance loop. The returned object is the controller's own: read it, do not keep it.
+        """
         if self._sp is None:
             self.hold(pos_m, rot)
         sp = self._sp
@@ -280,10 +292,9 @@ class ArmController:
         sp.pos_m[:] = self._target
         sp.force_world_n[:] = f_world
         self._ff_world[:3] = f_world
-        wrench = task_wrench(sp, pos_m, rot, kin.twist)
         spring = sp.stiffness_world[:3, :3] @ (self._target - pos_m)
         self.spring_n = math.sqrt(float(spring @ spring))
-        return joint_torques(kin.jac, kin.jac_pinv_t, wrench, kin.q, kin.dq, self.q_rest, kin.bias)
+        return sp
 
     @property
     def ff_wrench_world(self) -> np.ndarray:
