@@ -20,9 +20,9 @@ import pytest
 
 from common.bus import BusConfig, ZenohBus
 from common.keys import Keys
-from common.messages import ArmState, SimStatus
+from common.messages import SKILL_DETECTOR, ArmState, ContactEvent, MPCommand, SimStatus
 from common.renewal import Renewer
-from common.setpoints import mp_command
+from common.setpoints import armed, mp_command
 from services.processes import Child, free_port, python_module, spawn
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, wait_for
 
@@ -54,6 +54,19 @@ def _free_loopback_host() -> str:
                 continue
             return host
     raise RuntimeError("no free loopback address for franky-sim")
+
+
+def _world_command(commander: str, mp_id: int, name: str, target: np.ndarray) -> MPCommand:
+    """A stiff set-point at ``target`` in the robot's base frame, the hand pointing down."""
+    return mp_command(
+        arm=ARM,
+        commander=commander,
+        mp_id=mp_id,
+        mp_name=name,
+        frame_pos_m=(0.0, 0.0, 0.0),
+        frame_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+        target_pos_m=tuple(target.tolist()),
+    )
 
 
 @dataclass
@@ -134,7 +147,7 @@ def bridged() -> Iterator[Bridged]:
             bus.subscribe(keys.sim_status(), statuses.append, expect=SimStatus)
             yield Bridged(sim, arm, bus, keys, states, statuses)
         code = arm.stop()
-        assert code == 0, "clipfix-arm exited with %s:\n%s" % (code, "\n".join(arm.lines[-30:]))
+        assert code == 0, f"clipfix-arm exited with {code}:\n" + "\n".join(arm.lines[-30:])
     finally:
         sim.stop()
 
@@ -181,7 +194,7 @@ def test_the_hand_follows_a_set_point_a_few_centimetres_away(bridged: Bridged) -
             mp_name="step",
             frame_pos_m=(0.0, 0.0, 0.0),
             frame_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
-            target_pos_m=target,
+            target_pos_m=tuple(target.tolist()),
         )
         bridged.bus.publisher(bridged.keys.arm_command(ARM), drop=False).put(cmd)
 
@@ -210,7 +223,7 @@ def test_a_pushing_set_point_expires_into_a_hold_when_its_commander_stops_renewi
             mp_name="push",
             frame_pos_m=(0.0, 0.0, 0.0),
             frame_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
-            target_pos_m=here,
+            target_pos_m=tuple(here.tolist()),
             force_n=(0.0, 0.0, 2.0),
         )
         bridged.bus.publisher(bridged.keys.arm_command(ARM), drop=False).put(cmd)
@@ -253,3 +266,82 @@ def test_the_arm_holds_when_its_commanders_token_goes(bridged: Bridged) -> None:
     seq0 = bridged.latest().seq
     wait_for(lambda: bridged.latest().seq > seq0 + 300, REACH_TIMEOUT_S, "300 robot cycles")
     assert float(np.linalg.norm(bridged.hand() - held)) < HOLD_TOLERANCE_M
+
+
+def test_a_feed_forward_force_pushes_the_hand_along_a_free_axis(bridged: Bridged) -> None:
+    commander = "e2e-push"
+    token = bridged.bus.declare_alive(bridged.keys.alive("commander", commander))
+    renewer = Renewer(bridged.bus, bridged.keys, commander, (ARM,)).start()
+    try:
+        here = bridged.hand()
+        # No spring along z: only the 3 N feed-forward (franky takes it as the acceleration
+        # Lambda^-1 F) against the force axis' damping moves the hand up.
+        cmd = mp_command(
+            arm=ARM,
+            commander=commander,
+            mp_id=10,
+            mp_name="lift",
+            frame_pos_m=(0.0, 0.0, 0.0),
+            frame_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+            target_pos_m=tuple(here.tolist()),
+            stiffness_n_m=(2000.0, 2000.0, 0.0),
+            force_n=(0.0, 0.0, 3.0),
+        )
+        pub = bridged.bus.publisher(bridged.keys.arm_command(ARM), drop=False)
+        pub.put(cmd)
+        wait_for(lambda: bridged.hand()[2] > here[2] + 0.01, REACH_TIMEOUT_S, "the hand 1 cm higher")
+        s = bridged.latest()
+        assert s.mp_id == 10
+        np.testing.assert_allclose(s.O_F_ff_K, [0.0, 0.0, 3.0, 0.0, 0.0, 0.0], atol=1e-9)
+        assert (
+            abs(s.O_T_EE[12] - here[0]) < REACH_TOLERANCE_M
+            and abs(s.O_T_EE[13] - here[1]) < REACH_TOLERANCE_M
+        )
+        pub.put(
+            mp_command(
+                arm=ARM,
+                commander=commander,
+                mp_id=11,
+                mp_name="stay",
+                frame_pos_m=(0.0, 0.0, 0.0),
+                frame_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+                target_pos_m=tuple(bridged.hand().tolist()),
+            )
+        )
+        wait_for(lambda: bridged.latest().mp_id == 11, REACH_TIMEOUT_S, "the stay set-point")
+    finally:
+        renewer.stop()
+        token.undeclare()
+
+
+def test_an_armed_set_point_fires_on_the_estimators_event(bridged: Bridged) -> None:
+    commander = "e2e-reflex"
+    token = bridged.bus.declare_alive(bridged.keys.alive("commander", commander))
+    renewer = Renewer(bridged.bus, bridged.keys, commander, (ARM,)).start()
+    try:
+        after = bridged.last_status_seq()
+        here = bridged.hand()
+        pub = bridged.bus.publisher(bridged.keys.arm_command(ARM), drop=False)
+        pub.put(_world_command(commander, 12, "wait", here))
+        react = _world_command(commander, 13, "react", here + np.array([0.0, 0.0, 0.01]))
+        pub.put(armed(react, SKILL_DETECTOR, 3, (0, 1)))
+        wait_for(lambda: bridged.latest().mp_id == 12, REACH_TIMEOUT_S, "the waiting set-point")
+        event = ContactEvent.from_arrays(
+            stamp_ns=bridged.latest().stamp_ns,
+            seq=1,
+            mp_id=12,
+            attempt=3,
+            fixture="P4",
+            detector=SKILL_DETECTOR,
+            state=1,
+            zeta=np.array([0.0, 1.0]),
+            zeta_t_s=np.array([0.0, 0.1]),
+            wall_ns=time.monotonic_ns(),
+        )
+        bridged.bus.publisher(bridged.keys.estimator_reflex(SKILL_DETECTOR), drop=False).put(event)
+        status = bridged.wait_status("reflex", after)
+        assert status.mp_id == 13
+        wait_for(lambda: bridged.latest().mp_id == 13, REACH_TIMEOUT_S, "the fired set-point in force")
+    finally:
+        renewer.stop()
+        token.undeclare()
