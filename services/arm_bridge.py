@@ -60,6 +60,7 @@ ERROR_CLIP_M = 0.10
 START_TIMEOUT_S = 10.0  # how long the motion may take to start [s]
 POLL_S = 0.05  # how often the main thread checks the motion for an error [s]
 STATS_PERIOD_S = 1.0
+WORK_WINDOW = 1000  # cycles the stats' work percentiles cover
 REALTIME = ("enforce", "ignore")
 
 
@@ -128,6 +129,8 @@ class ArmBridge:
         self._last_time_ms = 0
         self.ticks = 0
         self.published = 0
+        self.missed = 0  # robot cycles whose state never reached this thread (seq gaps)
+        self._work = np.zeros(WORK_WINDOW)  # seconds the Python side took per cycle, a ring
         self._stats_wall = time.monotonic()
         self._pub_state = bus.publisher(keys.arm_state(self.arm))
         self._pub_status = bus.publisher(keys.sim_status(), drop=True)
@@ -179,16 +182,20 @@ class ArmBridge:
     # --------------------------------------------------- franky's callback thread
     def _on_cycle(self, state: Any, _step: Any, _rel: Any, _abs: Any, _signal: Any) -> None:
         """One robot cycle's state, on franky's callback thread (not its control thread)."""
+        t0 = time.perf_counter()
         try:
             self._tick(state)
         except Exception as exc:  # noqa: BLE001  (one bad cycle must not end the stream)
             self.core.counts.errors += 1
             self._log.warning("cycle", "cycle skipped: %s: %s", type(exc).__name__, exc)
+        self._work[self.ticks % WORK_WINDOW] = time.perf_counter() - t0
 
     def _tick(self, state: Any) -> None:
         sample = _sample(state, self._model, self._frame)
         if sample.time_ms <= self._last_time_ms:
             return  # franky re-delivers no state; a clock that goes back is not this stream
+        if self._last_time_ms:
+            self.missed += sample.time_ms - self._last_time_ms - 1
         self._last_time_ms = sample.time_ms
         self.ticks += 1
         msg, ref, reports = self.core.tick(sample)
@@ -203,11 +210,14 @@ class ArmBridge:
         if now - self._stats_wall > STATS_PERIOD_S:
             self._stats_wall = now
             c = self.core.counts
+            done = self._work[: min(self.ticks, WORK_WINDOW)]
+            work = np.percentile(done, [50, 99]) * 1e6 if done.size else np.zeros(2)
             self.status(
                 "info",
                 "stats",
-                f"ticks={self.ticks} published={self.published} bad_samples={c.bad_samples} "
-                f"errors={c.errors}",
+                f"ticks={self.ticks} published={self.published} missed={self.missed} "
+                f"bad_samples={c.bad_samples} errors={c.errors} work_p50_us={work[0]:.0f} "
+                f"work_p99_us={work[1]:.0f}",
             )
 
     def _apply(self, ref: Reference) -> None:
@@ -233,8 +243,7 @@ class ArmBridge:
         """Log and publish a ``SimStatus`` for this arm (the key the sim reports on)."""
         self._status_seq += 1
         if level == "info":
-            if code != "stats":
-                logger.info("%s %s: %s", code, self.arm, text)
+            logger.info("%s %s: %s", code, self.arm, text)
         else:
             self._log.warning(code, "%s %s: %s", code, self.arm, text)
         self._pub_status.put(
@@ -284,7 +293,11 @@ class ArmBridge:
             self.robot.move(self.franky.TorqueStopMotion())
         except self.franky.Exception as exc:
             logger.warning("stopping the motion: %s: %s", type(exc).__name__, exc)
-        self.status("info", "stopped", f"after {self.ticks} robot cycles, {self.published} states")
+        self.status(
+            "info",
+            "stopped",
+            f"after {self.ticks} robot cycles, {self.published} states, {self.missed} cycles missed",
+        )
 
     def close(self) -> None:
         for s in self._subs:
