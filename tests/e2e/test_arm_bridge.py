@@ -10,7 +10,10 @@ a latency: counts, order, positions within tolerances, and status codes.
 from __future__ import annotations
 
 import random
+import signal
 import socket
+import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -23,6 +26,7 @@ from common.keys import Keys
 from common.messages import SKILL_DETECTOR, ArmState, ContactEvent, MPCommand, SimStatus
 from common.renewal import Renewer
 from common.setpoints import armed, mp_command
+from services.arm_bridge import EXIT_ROBOT
 from services.processes import Child, free_port, python_module, spawn
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, wait_for
 
@@ -40,6 +44,7 @@ STEP_M = 0.03  # the set-point's step [m]
 REACH_TOLERANCE_M = 0.005  # how near the hand must come to the step's target [m]
 REACH_TIMEOUT_S = 40.0  # wall time, however slowly franky-sim runs
 STATUS_TIMEOUT_S = 30.0
+PR_SET_PDEATHSIG = 1
 FRANKY_SIM_PORT = 1337  # libfranka's command port, on the simulated robot's own loopback address
 
 
@@ -67,6 +72,21 @@ def _world_command(commander: str, mp_id: int, name: str, target: np.ndarray) ->
         frame_quat_wxyz=(1.0, 0.0, 0.0, 0.0),
         target_pos_m=tuple(target.tolist()),
     )
+
+
+def _franky_sim_argv(*args: str) -> list[str]:
+    """``franky-sim ARGS`` that ends with this process, even one killed with SIGKILL.
+
+    franky-sim does not ask Linux for a signal when its parent dies, as ClipFix's own
+    processes do (``common.bus.Shutdown``): its launcher asks for it before handing over.
+    """
+    code = (
+        "import ctypes, runpy, signal, sys; "
+        f"ctypes.CDLL(None).prctl({PR_SET_PDEATHSIG}, int(signal.SIGTERM), 0, 0, 0); "
+        f"sys.argv = ['franky-sim', *{list(args)!r}]; "
+        "runpy.run_module('franky_sim.run_server', run_name='__main__')"
+    )
+    return [sys.executable, "-c", code]
 
 
 @dataclass
@@ -106,11 +126,7 @@ class Bridged:
 @pytest.fixture(scope="module")
 def bridged() -> Iterator[Bridged]:
     host = _free_loopback_host()
-    sim = spawn(
-        "franky-sim",
-        python_module("franky_sim.run_server", "--simulator", "mujoco", "--hostname", host),
-        echo=None,
-    )
+    sim = spawn("franky-sim", _franky_sim_argv("--simulator", "mujoco", "--hostname", host), echo=None)
     try:
         wait_for(
             lambda: any("Connect to the server" in line for line in sim.lines) or not sim.alive(),
@@ -345,3 +361,67 @@ def test_an_armed_set_point_fires_on_the_estimators_event(bridged: Bridged) -> N
     finally:
         renewer.stop()
         token.undeclare()
+
+
+def test_the_bridge_refuses_a_robot_that_is_not_there() -> None:
+    host = _free_loopback_host()  # nothing listens there
+    out = subprocess.run(
+        python_module("services.arm_bridge", "--robot", host, "--arm", ARM, "--realtime", "ignore"),
+        capture_output=True,
+        text=True,
+        timeout=PROCESS_START_TIMEOUT_S,
+    )
+    assert out.returncode == EXIT_ROBOT, out.stderr
+    assert f"cannot take control of the robot at {host}" in out.stderr
+
+
+def test_the_bridge_reports_a_lost_robot_and_exits() -> None:
+    host = _free_loopback_host()
+    sim = spawn("franky-sim", _franky_sim_argv("--simulator", "mujoco", "--hostname", host), echo=None)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    statuses: list[SimStatus] = []
+    states: list[ArmState] = []
+    keys = Keys(CELL)
+    arm: Child | None = None
+    try:
+        wait_for(
+            lambda: any("Connect to the server" in line for line in sim.lines),
+            PROCESS_START_TIMEOUT_S,
+            "franky-sim to listen",
+        )
+        arm = spawn(
+            "arm",
+            python_module(
+                "services.arm_bridge",
+                "--robot",
+                host,
+                "--arm",
+                ARM,
+                "--realtime",
+                "ignore",
+                "--cell",
+                CELL,
+                "--listen",
+                endpoint,
+            ),
+            echo=None,
+        )
+        with ZenohBus(BusConfig(connect=(endpoint,))) as bus:
+            bus.subscribe(keys.sim_status(), statuses.append, expect=SimStatus)
+            bus.subscribe(keys.arm_state(ARM), states.append, expect=ArmState)
+            assert bus.wait_alive(keys.alive("sim", f"arm-{ARM}"), PROCESS_START_TIMEOUT_S)
+            wait_for(
+                lambda: bool(states) or arm.returncode is not None,
+                PROCESS_START_TIMEOUT_S,
+                "a state from the bridge",
+            )
+            sim.signal_group(signal.SIGKILL)  # the robot's controller dies mid-motion
+            wait_for(lambda: arm.returncode is not None, STATUS_TIMEOUT_S, "the bridge to exit")
+            assert arm.returncode == EXIT_ROBOT, "\n".join(arm.lines[-30:])
+            assert any(s.code == "robot_error" and s.level == "error" for s in statuses), "\n".join(
+                arm.lines[-30:]
+            )
+    finally:
+        if arm is not None:
+            arm.stop()
+        sim.stop()
