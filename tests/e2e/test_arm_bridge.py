@@ -41,6 +41,7 @@ MIN_STATES = 200  # states a stream must deliver within STREAM_S, at any pace fr
 STREAM_S = 2.0  # [s] wall
 HOLD_TOLERANCE_M = 0.002  # how far a held hand may drift [m]
 STEP_M = 0.03  # the set-point's step [m]
+LIFT_M = 0.005  # how far the feed-forward alone must lift the hand [m]
 REACH_TOLERANCE_M = 0.005  # how near the hand must come to the step's target [m]
 REACH_TIMEOUT_S = 40.0  # wall time, however slowly franky-sim runs
 STATUS_TIMEOUT_S = 30.0
@@ -291,7 +292,8 @@ def test_a_feed_forward_force_pushes_the_hand_along_a_free_axis(bridged: Bridged
     try:
         here = bridged.hand()
         # No spring along z: only the 3 N feed-forward (franky takes it as the acceleration
-        # Lambda^-1 F) against the force axis' damping moves the hand up.
+        # Lambda^-1 F) moves the hand up, slowly: franky-sim's joints resist far more than
+        # the force axis' damping (about 1 mm/s of robot time).
         cmd = mp_command(
             arm=ARM,
             commander=commander,
@@ -305,7 +307,7 @@ def test_a_feed_forward_force_pushes_the_hand_along_a_free_axis(bridged: Bridged
         )
         pub = bridged.bus.publisher(bridged.keys.arm_command(ARM), drop=False)
         pub.put(cmd)
-        wait_for(lambda: bridged.hand()[2] > here[2] + 0.01, REACH_TIMEOUT_S, "the hand 1 cm higher")
+        wait_for(lambda: bridged.hand()[2] > here[2] + LIFT_M, REACH_TIMEOUT_S, "the hand lifted")
         s = bridged.latest()
         assert s.mp_id == 10
         np.testing.assert_allclose(s.O_F_ff_K, [0.0, 0.0, 3.0, 0.0, 0.0, 0.0], atol=1e-9)
