@@ -292,8 +292,8 @@ def test_a_feed_forward_force_pushes_the_hand_along_a_free_axis(bridged: Bridged
     try:
         here = bridged.hand()
         # No spring along z: only the 3 N feed-forward (franky takes it as the acceleration
-        # Lambda^-1 F) moves the hand up, slowly: franky-sim's joints resist far more than
-        # the force axis' damping (about 1 mm/s of robot time).
+        # Lambda^-1 F) moves the hand up, slowly: franky-sim's joint friction takes most of
+        # it (about 1 mm/s of robot time).
         cmd = mp_command(
             arm=ARM,
             commander=commander,
