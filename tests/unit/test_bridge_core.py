@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -237,3 +239,12 @@ def test_a_base_pose_is_parsed_from_the_command_line_or_refused() -> None:
     for bad in ("1,2", "a,b,c", "0,0,nan", "100,0,0"):
         with pytest.raises(ConfigError):
             parse_base_pose(bad)
+
+
+def test_the_bridge_core_loads_neither_the_bus_nor_the_robot_binding() -> None:
+    code = (
+        "import sys, services.bridge_core; "
+        "print(','.join(m for m in ('zenoh', 'franky') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "", f"services.bridge_core pulls in {out.stdout.strip()}"
