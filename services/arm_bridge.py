@@ -23,6 +23,7 @@ import argparse
 import logging
 import secrets
 import sys
+import threading
 import time
 from typing import Any
 
@@ -58,6 +59,8 @@ MAX_DELTA_TAU_NM = 1.0
 # (10 cm) refuses larger steps before they get here.
 ERROR_CLIP_M = 0.10
 START_TIMEOUT_S = 10.0  # how long the motion may take to start [s]
+GRIPPER_SPEED_M_S = 0.05
+GRASP_EPSILON_M = 0.003  # how far from the cable's width the fingers may stop for a grasp [m]
 POLL_S = 0.05  # how often the main thread checks the motion for an error [s]
 STATS_PERIOD_S = 1.0
 WORK_WINDOW = 1000  # cycles the stats' work percentiles cover
@@ -83,6 +86,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="libfranka's real-time check: enforce (default: refuse to run without a real-time "
         "kernel, as on a real cell) or ignore (a simulator, a desktop kernel)",
     )
+    p.add_argument("--no-gripper", action="store_true", help="do not connect the robot's gripper")
+    p.add_argument(
+        "--grasp-width-mm",
+        type=float,
+        default=5.0,
+        help="the cable's diameter: a grasp holds when the fingers stop within 3 mm of it (default 5 mm)",
+    )
+    p.add_argument("--grasp-force-n", type=float, default=20.0, help="grasping force (default 20 N)")
     add_safety_arguments(p)
     add_log_level(p)
     add_bus_arguments(p, default_listen=(), default_connect=())
@@ -104,6 +115,80 @@ def _sample(state: Any, model: Any, frame: Any) -> RobotSample:
     )
 
 
+class GripperWorker:
+    """Drives the robot's gripper from ``GripperCommand``s on a thread of its own (its calls block).
+
+    The newest command wins: one that comes in while the fingers move waits, and
+    replaces any other waiting. Reports as the sim does: ``gripper`` when done,
+    ``grasp_failed`` when the fingers closed on nothing of the cable's width.
+
+    Args:
+        gripper: a connected ``franky.Gripper``.
+        width_m: the cable's diameter: the fingers must stop within ``GRASP_EPSILON_M`` of it.
+        force_n: the grasping force.
+        report: where reports go (level, code, text).
+        grasped: told whether the gripper now holds something.
+    """
+
+    def __init__(
+        self,
+        gripper: Any,
+        width_m: float,
+        force_n: float,
+        report: Any,
+        grasped: Any,
+    ) -> None:
+        self.gripper = gripper
+        self.width_m = width_m
+        self.force_n = force_n
+        self._report = report
+        self._grasped = grasped
+        self._next: bool | None = None
+        self._cv = threading.Condition()
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name="gripper", daemon=True)
+        self._thread.start()
+
+    def command(self, grasp: bool) -> None:
+        with self._cv:
+            self._next = grasp
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._next is None and not self._stop:
+                    self._cv.wait()
+                if self._stop:
+                    return
+                grasp, self._next = self._next, None
+            try:
+                if grasp:
+                    ok = self.gripper.grasp(
+                        self.width_m, GRIPPER_SPEED_M_S, self.force_n, GRASP_EPSILON_M, GRASP_EPSILON_M
+                    )
+                    self._grasped(bool(ok))
+                    if ok:
+                        self._report("info", "gripper", "grasp")
+                    else:
+                        self._report(
+                            "warn", "grasp_failed", "the fingers closed on nothing of the cable's width"
+                        )
+                else:
+                    self._grasped(False)
+                    self.gripper.open(GRIPPER_SPEED_M_S)
+                    self._report("info", "gripper", "release")
+            except Exception as exc:  # noqa: BLE001  (a gripper error must not end the arm's stream)
+                self._grasped(False)
+                self._report("error", "gripper_error", f"{type(exc).__name__}: {exc}")
+
+    def close(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        self._thread.join(timeout=1.0)
+
+
 class ArmBridge:
     """The bus side of one bridged arm: subscriptions in, the tick on franky's callback thread, states out.
 
@@ -113,9 +198,22 @@ class ArmBridge:
         core: the arm's set-points and safety.
         bus: an open bus.
         keys: the cell's keys.
+        gripper: a connected ``franky.Gripper``, or None: gripper commands are refused.
+        grasp_width_m: the cable's diameter, for the grasp.
+        grasp_force_n: the grasping force.
     """
 
-    def __init__(self, franky: Any, robot: Any, core: BridgeCore, bus: Bus, keys: Keys) -> None:
+    def __init__(
+        self,
+        franky: Any,
+        robot: Any,
+        core: BridgeCore,
+        bus: Bus,
+        keys: Keys,
+        gripper: Any = None,
+        grasp_width_m: float = 0.005,
+        grasp_force_n: float = 20.0,
+    ) -> None:
         self.franky = franky
         self.robot = robot
         self.core = core
@@ -132,6 +230,13 @@ class ArmBridge:
         self.missed = 0  # robot cycles whose state never reached this thread (seq gaps)
         self._work = np.zeros(WORK_WINDOW)  # seconds the Python side took per cycle, a ring
         self._stats_wall = time.monotonic()
+        self.gripper = (
+            None
+            if gripper is None
+            else GripperWorker(
+                gripper, grasp_width_m, grasp_force_n, self._gripper_report, self._set_grasping
+            )
+        )
         self._pub_state = bus.publisher(keys.arm_state(self.arm))
         self._pub_status = bus.publisher(keys.sim_status(), drop=True)
         self._subs = [
@@ -161,7 +266,17 @@ class ArmBridge:
         self.core.renewed(msg.commander)
 
     def _on_gripper(self, msg: GripperCommand) -> None:
-        self.status("warn", "gripper_unsupported", "this bridge drives no gripper; command ignored")
+        self.core.renewed(msg.commander)  # heard from, as by the sim
+        if self.gripper is None:
+            self.status("warn", "gripper_unsupported", "this bridge drives no gripper; command ignored")
+            return
+        self.gripper.command(msg.grasp)
+
+    def _gripper_report(self, level: str, code: str, text: str) -> None:
+        self.status(level, code, text)
+
+    def _set_grasping(self, grasping: bool) -> None:
+        self.core.grasping = grasping
 
     def _on_commander(self, key: str, alive: bool) -> None:
         try:
@@ -302,6 +417,8 @@ class ArmBridge:
     def close(self) -> None:
         for s in self._subs:
             s.undeclare()
+        if self.gripper is not None:
+            self.gripper.close()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -314,6 +431,10 @@ def main(argv: list[str] | None = None) -> int:
         config = BusConfig.from_args(args)
         if not args.robot.strip():
             raise ConfigError("robot", args.robot, "must be the robot's FCI host name or address")
+        if not 0.0 < args.grasp_width_mm <= 80.0:  # also refuses NaN
+            raise ConfigError("grasp-width-mm", args.grasp_width_mm, "must be within (0, 80] mm")
+        if not 0.0 < args.grasp_force_n <= 70.0:
+            raise ConfigError("grasp-force-n", args.grasp_force_n, "must be within (0, 70] N")
     except ClipFixError as exc:
         return refuse("clipfix-arm", exc)
     try:
@@ -340,9 +461,23 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return EXIT_ROBOT
+    gripper = None
+    if not args.no_gripper:
+        try:
+            gripper = franky.Gripper(args.robot)
+        except franky.Exception as exc:
+            logger.warning(
+                "no gripper at %s (%s: %s); gripper commands will be refused",
+                args.robot,
+                type(exc).__name__,
+                exc,
+            )
     epoch = secrets.randbelow(2**63 - 1) + 1
     with Shutdown() as shutdown, ZenohBus(config) as bus:
-        bridge = ArmBridge(franky, robot, BridgeCore(args.arm, limits, base, epoch), bus, keys)
+        core = BridgeCore(args.arm, limits, base, epoch)
+        bridge = ArmBridge(
+            franky, robot, core, bus, keys, gripper, args.grasp_width_mm * 1e-3, args.grasp_force_n
+        )
         bus.declare_alive(keys.alive(ROLE, f"arm-{args.arm}"))
         try:
             code = bridge.run(shutdown)

@@ -209,7 +209,7 @@ class BridgeCore:
         self._now_s = 0.0
         self._last: RobotSample | None = None
         self._gains_changed = True
-        self._acceleration = np.zeros(6)
+        self.grasping = False  # the gripper holds something (set by whoever drives it)
 
     # ------------------------------------------------------------ what comes in (any thread)
     def command(self, cmd: MPCommand) -> None:
@@ -326,7 +326,7 @@ class BridgeCore:
             O_F_ff_K=ctl.ff_wrench_world,
             control_command_success_rate=min(1.0, max(0.0, s.control_command_success_rate)),
             mp_id=ctl.mp_id,
-            grasping=False,
+            grasping=self.grasping,
             epoch=self.epoch,
             wall_ns=time.monotonic_ns(),
         )

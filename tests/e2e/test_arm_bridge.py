@@ -23,7 +23,7 @@ import pytest
 
 from common.bus import BusConfig, ZenohBus
 from common.keys import Keys
-from common.messages import SKILL_DETECTOR, ArmState, ContactEvent, MPCommand, SimStatus
+from common.messages import SKILL_DETECTOR, ArmState, ContactEvent, GripperCommand, MPCommand, SimStatus
 from common.renewal import Renewer
 from common.setpoints import armed, mp_command
 from services.arm_bridge import EXIT_ROBOT
@@ -90,7 +90,7 @@ def _franky_sim_argv(*args: str) -> list[str]:
     return [sys.executable, "-c", code]
 
 
-@dataclass
+@dataclass(repr=False)  # its lists hold thousands of states: a failure's report must not print them
 class Bridged:
     """franky-sim, the bridge, and a bus session with every state and status it sent."""
 
@@ -108,14 +108,16 @@ class Bridged:
     def hand(self) -> np.ndarray:
         return self.latest().O_T_EE[12:15].copy()
 
-    def wait_status(self, code: str, after_seq: int) -> SimStatus:
-        def found() -> SimStatus | None:
-            return next((s for s in self.statuses if s.code == code and s.seq > after_seq), None)
-
-        wait_for(lambda: found() is not None, STATUS_TIMEOUT_S, f"status {code!r}:\n" + self.log())
-        status = found()
-        assert status is not None
-        return status
+    def wait_status(self, codes: str | tuple[str, ...], after_seq: int) -> SimStatus:
+        """The first status with one of ``codes`` published after status ``after_seq``."""
+        wanted = (codes,) if isinstance(codes, str) else codes
+        deadline = time.monotonic() + STATUS_TIMEOUT_S
+        while time.monotonic() < deadline:
+            found = next((s for s in self.statuses if s.code in wanted and s.seq > after_seq), None)
+            if found is not None:
+                return found
+            time.sleep(0.005)
+        pytest.fail(f"timed out after {STATUS_TIMEOUT_S} s waiting for status {wanted}:\n{self.log()}")
 
     def last_status_seq(self) -> int:
         return max((s.seq for s in self.statuses), default=0)
@@ -363,6 +365,22 @@ def test_an_armed_set_point_fires_on_the_estimators_event(bridged: Bridged) -> N
     finally:
         renewer.stop()
         token.undeclare()
+
+
+def test_the_gripper_grasps_and_releases_and_the_state_says_whether_it_holds(bridged: Bridged) -> None:
+    commander = "e2e-gripper"
+    pub = bridged.bus.publisher(bridged.keys.gripper_command(ARM), drop=False)
+    after = bridged.last_status_seq()
+    pub.put(GripperCommand(stamp_ns=0, seq=1, arm=ARM, commander=commander, grasp=True))
+    # franky-sim's fingers stop a little short of closed with nothing between them, which
+    # counts as holding a cable of the default 5 mm: either answer is the gripper's.
+    done = bridged.wait_status(("gripper", "grasp_failed"), after)
+    holds = done.code == "gripper"
+    wait_for(lambda: bridged.latest().grasping == holds, REACH_TIMEOUT_S, f"grasping={holds} in the state")
+    after = bridged.last_status_seq()
+    pub.put(GripperCommand(stamp_ns=0, seq=2, arm=ARM, commander=commander, grasp=False))
+    assert bridged.wait_status("gripper", after).message == "release"
+    wait_for(lambda: not bridged.latest().grasping, REACH_TIMEOUT_S, "grasping=False in the state")
 
 
 def test_the_bridge_refuses_a_robot_that_is_not_there() -> None:
