@@ -248,3 +248,20 @@ def test_the_bridge_core_loads_neither_the_bus_nor_the_robot_binding() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "", f"services.bridge_core pulls in {out.stdout.strip()}"
+
+
+def test_an_armed_reflex_holds_the_arm_when_the_estimators_indicators_stop() -> None:
+    c = core(estimator_silence_s=0.02)
+    c.tick(sample(1000), wall_s=0.0)
+    c.command(command(13, HAND_M))
+    c.command(armed(command(14, HAND_M), SKILL_DETECTOR, 1, (0, 1)))
+    codes = []
+    for t in range(1001, 1015):
+        c.indicators(t * 1_000_000)  # the estimator keeps up
+        _, _, reports = c.tick(sample(t), wall_s=0.0)
+        codes += [r.code for r in reports]
+    assert codes == []
+    for t in range(1015, 1060):  # then goes quiet
+        _, _, reports = c.tick(sample(t), wall_s=0.0)
+        codes += [r.code for r in reports]
+    assert codes == ["estimator_lost"]
