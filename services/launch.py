@@ -12,6 +12,7 @@ works.
     clipfix-launch --no-estimation          # the paper's prior skill, no estimator
     clipfix-launch --fast --json | jq .     # lock-step clock (same seed, same result), JSON result
     clipfix-launch --secure                 # every process a client of a router with access control
+    clipfix-launch --view [--save run.rrd]  # and a live view of it (clipfix-view), saved to a file
 
 With ``--secure`` a zenoh router (``clipfix-router``) listens on the endpoint
 instead of the sim; every process connects to it as a zenoh client and logs
@@ -23,7 +24,8 @@ Exit codes: 0 every fixture fixed; 1 a fixture failed; 2 bad arguments; 3 a
 process died before the route ended; 4 timed out (``--timeout-s``); 5 the
 supervisor ran the route but could not write its result file (disk full in
 the temporary folder); 130 interrupted (SIGINT or SIGTERM). In every case no
-child process is left behind.
+child process is left behind. The view (``--view``) never decides any of
+these: a view that fails is reported and the route goes on without it.
 """
 
 from __future__ import annotations
@@ -79,6 +81,10 @@ POLL_S = 0.05  # how often the main loop checks the children and the signals [s]
 START_TIMEOUT_S = 180.0  # longest wait for every process's liveliness token [s]
 DEFAULT_TIMEOUT_S = 900.0
 LAST_LINES = 20  # log lines of a dead child shown in the report
+# How long the supervisor's start waits for the view's token, so that the view shows the
+# route from its start; a view that is not up by then is waited for no longer [s].
+VIEW_START_TIMEOUT_S = 30.0
+VIEW = "view"  # the view's child name, role and token name (services.view.ROLE)
 # Processes that declare a liveliness token before the supervisor starts: (name, role).
 # Each declares keys.alive(role, role).
 BACKGROUND = (("sim", "sim"), ("estimator", "estimator"), ("vision", "vision"))
@@ -240,6 +246,7 @@ class Launcher:
         self.result_path = result_path
         self.children: list[Child] = []
         self.supervisor: Child | None = None
+        self.view: Child | None = None  # --view: optional, its end never ends the run
         self.bus: ZenohBus | None = None
         self._alive: set[str] = set()
         self._alive_lock = threading.Lock()
@@ -297,6 +304,18 @@ class Launcher:
         argv["vision"] = python_module("services.vision", *vision, *self._lockstep())
         return argv
 
+    def view_argv(self) -> list[str] | None:
+        """argv of the view (``services.view``), with ``--view``; None without."""
+        a = self.args
+        if not a.view:
+            return None
+        view = [*self._bus(Identity.VIEW), *self._common()]
+        if a.scene:
+            view += ["--scene", a.scene]
+        if a.save:
+            view += ["--save", str(Path(a.save).resolve())]
+        return python_module("services.view", *view)
+
     def _lockstep(self) -> list[str]:
         """The followers' flag for the sim's lock-step clock, if it runs on it."""
         return ["--lockstep"] if self.clock == "lockstep" else []
@@ -343,8 +362,9 @@ class Launcher:
         if self.shutdown.requested:
             return Ending(EXIT_INTERRUPTED, "interrupted: stopping every process")
         for c in self.children:
-            if c is not self.supervisor and not c.alive():
+            if c is not self.supervisor and c.name != VIEW and not c.alive():
                 return self._died(c)
+        self._check_view()
         if time.monotonic() > self._deadline:
             return Ending(
                 EXIT_TIMEOUT,
@@ -352,6 +372,35 @@ class Launcher:
                 culprit=self.supervisor.name if self.supervisor is not None else "",
             )
         return None
+
+    def _check_view(self) -> None:
+        """Say once that the view ended early; the run goes on without it."""
+        v = self.view
+        if v is not None and not v.alive():
+            logger.warning(
+                "the view (pid %d) %s; the route goes on without it", v.pid, describe_exit(v.returncode)
+            )
+            self.view = None
+
+    def _wait_for_view(self) -> None:
+        """Give the view up to ``VIEW_START_TIMEOUT_S`` to subscribe, so it sees the route from its start.
+
+        Under ``--secure`` the view reads only and declares no token: not waited for.
+        """
+        if self.view is None or self.bus is None or self.credentials is not None:
+            return
+        deadline = time.monotonic() + VIEW_START_TIMEOUT_S
+        key = self.keys.alive(VIEW, VIEW)
+        while time.monotonic() < deadline and self.view is not None and not self.shutdown.requested:
+            with self._alive_lock:
+                if key in self._alive:
+                    return
+            self._check_view()
+            self.shutdown.wait(POLL_S)
+        if self.view is not None and self.view.alive():
+            logger.warning(
+                "the view is not up after %g s; the route starts without waiting", VIEW_START_TIMEOUT_S
+            )
 
     def _died(self, c: Child) -> Ending:
         return Ending(
@@ -368,6 +417,8 @@ class Launcher:
             self._start("router", router)
         for name, argv in background.items():
             self._start(name, argv)
+        if (view := self.view_argv()) is not None:
+            self.view = self._start(VIEW, view)
         self.bus = ZenohBus(self.bus_config())
         self.bus.watch_alive(self.keys.alive_all(), self._on_token)
         needed = {self.keys.alive(role, role): name for name, role in BACKGROUND if name in background}
@@ -393,6 +444,7 @@ class Launcher:
                 )
             self.shutdown.wait(POLL_S)
         logger.info("%s alive on %s", ", ".join(needed.values()), self.endpoint)
+        self._wait_for_view()
 
         self.bus.subscribe(self.keys.supervisor_status(), self._on_status, expect=SupervisorStatus)
         sup = self.supervisor = self._start("supervisor", self.supervisor_argv())
@@ -402,7 +454,7 @@ class Launcher:
             self.shutdown.wait(POLL_S)
         sup.stop()  # reaped already; this joins its log pump
         for c in self.children:  # a process that died may have taken the route down with it
-            if c is not sup and not c.alive():
+            if c is not sup and c.name != VIEW and not c.alive():
                 return self._died(c)
         return self._read_result(sup)
 
@@ -547,6 +599,15 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_TIMEOUT_S,
         help=f"wall-clock limit of the whole run [s] (default: {DEFAULT_TIMEOUT_S:g})",
     )
+    p.add_argument(
+        "--view",
+        action="store_true",
+        help="also start the live view (clipfix-view, rerun): a window with a display; without one "
+        "it is served on loopback, or only saved with --save (docs/view.md)",
+    )
+    p.add_argument(
+        "--save", metavar="FILE.rrd", help="with --view: write the view to FILE.rrd (rerun FILE.rrd)"
+    )
     p.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, default="INFO")
     add_safety_arguments(p)
     add_fault_arguments(p)
@@ -588,6 +649,10 @@ def main(argv: list[str] | None = None) -> int:
         BusConfig(listen=(endpoint,))
         if not args.timeout_s > 0:
             raise ConfigError("timeout-s", args.timeout_s, "must be > 0")
+        if args.save and not args.view:
+            raise ConfigError("save", args.save, "is the view's file: give --view with it")
+        if args.save and not Path(args.save).resolve().parent.is_dir():
+            raise ConfigError("save", args.save, "must be a file in an existing folder")
         clock = clock_of(args)
         check_faults(fault_rates(args), clock)
     except ClipFixError as exc:
