@@ -233,6 +233,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="do not keep a CPU for the sim alone (clipfix-launch --share-cpus)",
     )
+    y.add_argument(
+        "--view",
+        action="store_true",
+        help="run the live view (clipfix-view, saving to a temporary .rrd) beside every cell: "
+        "run with and without it back to back to see what it costs",
+    )
     y.add_argument("--json", action="store_true", help="print one JSON document")
     w = sub.add_parser("sweep", help="the route with every fixture at one unseen dz, for several dz")
     w.add_argument(

@@ -46,7 +46,11 @@ and its bus threads) and runs itself and every other process on the rest
 (``--share-cpus``: not). ``--secure``: as ``clipfix-launch --secure``, a
 zenoh router with access control listens instead of the sim, and every
 process (this one too) is its client, logged in with fresh credentials: the
-measure of what the router's extra hop and checks cost.
+measure of what the router's extra hop and checks cost. ``--view``: the
+live view (``clipfix-view``, as ``clipfix-launch --view`` starts it, saving
+to a temporary .rrd) runs beside every cell, up before the supervisor
+starts: the reaction with and without it, run back to back, is what the
+view costs the 1 kHz path.
 """
 
 from __future__ import annotations
@@ -352,9 +356,12 @@ class RunResult:
     unmatched: list[Unmatched]
     events: int
     bad_states: int = 0  # arm_state payloads that were not ArmState messages
+    view_rrd_bytes: int | None = None  # --view: the size of the file the view wrote (None: no view)
 
     def to_json(self) -> dict[str, object]:
+        view = {} if self.view_rrd_bytes is None else {"view_rrd_bytes": self.view_rrd_bytes}
         return {
+            **view,
             "fixture": self.fixture,
             "seed": self.seed,
             "supervisor": {0: "success", None: "timed out"}.get(self.supervisor_exit, "failed"),
@@ -388,16 +395,18 @@ def run_once(
     window_ms: float = MATCH_WINDOW_MS,
     sim_cpu: int | None = None,
     secure: bool = False,
+    view: bool = False,
 ) -> RunResult:
     """Fresh sim + estimator, one supervisor fixing at ``fixture``; the reactions heard.
 
     ``secure``: as ``clipfix-launch --secure``, a router with access control
     listens and every process is its client, logged in with fresh credentials.
+    ``view``: the view process runs beside them, saving to a temporary file.
     """
-    if not secure:
-        return _run_once(fixture, seed, scene, timeout_s, window_ms, sim_cpu, None)
     with tempfile.TemporaryDirectory(prefix="clipfix-bench-") as tmp:
-        return _run_once(fixture, seed, scene, timeout_s, window_ms, sim_cpu, Path(tmp) / "credentials")
+        credentials = Path(tmp) / "credentials" if secure else None
+        view_file = Path(tmp) / "view.rrd" if view else None
+        return _run_once(fixture, seed, scene, timeout_s, window_ms, sim_cpu, credentials, view_file)
 
 
 def _run_once(
@@ -408,6 +417,7 @@ def _run_once(
     window_ms: float,
     sim_cpu: int | None,
     credentials_dir: Path | None,
+    view_file: Path | None = None,
 ) -> RunResult:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     creds = write_credentials(credentials_dir) if credentials_dir is not None else None
@@ -454,11 +464,15 @@ def _run_once(
                 mode="client", connect=(endpoint,), credentials=Credentials.read(creds.file(Identity.VIEW))
             )
         )
+        up = [keys.alive("sim", "sim"), keys.alive("estimator", "estimator")]
+        if view_file is not None:
+            view = python_module("services.view", *bus_args(Identity.VIEW), *common, "--save", str(view_file))
+            children.append(spawn("view", view, echo=None))
+            if creds is None:  # the view reads only: under access control it declares no token
+                up.append(keys.alive("view", "view"))
         with ZenohBus(config) as bus:
-            if not bus.wait_alive(
-                [keys.alive("sim", "sim"), keys.alive("estimator", "estimator")], START_TIMEOUT_S
-            ):
-                raise RuntimeError("the sim or the estimator did not come up:\n" + _tail(children))
+            if not bus.wait_alive(up, START_TIMEOUT_S):
+                raise RuntimeError("the sim, the estimator or the view did not come up:\n" + _tail(children))
             states = bus.queue_raw(keys.arm_state_all(), maxlen=STATE_BUFFER, keep_latest=True)
             bus.subscribe(keys.sim_status(), col.on_status, expect=SimStatus)
             bus.subscribe(keys.estimator_events(), col.on_event, expect=ContactEvent)
@@ -488,9 +502,12 @@ def _run_once(
         codes = stop_all(children)
     events, mp_names, first_state, applied = col.snapshot()
     samples, unmatched = match(events, mp_names, first_state, int(window_ms * 1e6), applied=applied)
-    return RunResult(
+    result = RunResult(
         fixture, seed, sup_exit, codes, time.monotonic() - t0, samples, unmatched, len(events), bad_states
     )
+    if view_file is not None:
+        result.view_rrd_bytes = view_file.stat().st_size if view_file.exists() else 0
+    return result
 
 
 def _take_states(states: Inbox[tuple[str, bytes]], col: Collector) -> int:
@@ -531,6 +548,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 window_ms=args.match_window_ms,
                 sim_cpu=sim_cpu,
                 secure=args.secure,
+                view=getattr(args, "view", False),
             )
             for i in range(args.runs)
         ]
@@ -568,6 +586,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "sim_cpu": sim_cpu,
         "match_window_ms": args.match_window_ms,
         "secure": args.secure,
+        "view": getattr(args, "view", False),
         "target_ms": TARGET_REACTION_P99_MS,
         # a reaction slower than the window is left out of the statistics, so it fails the target here
         "pass": reaction is not None
