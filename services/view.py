@@ -177,7 +177,7 @@ def open_sinks(rec: rr.RecordingStream, plan: SinkPlan, grpc_port: int, web_port
         relay = rr.RelayServerSink("127.0.0.1", port)
         sinks.append(relay)
         uri = f"rerun+http://127.0.0.1:{port}/proxy"
-        said.append(f"view served at {uri}: open it with `rerun --connect {uri}`")
+        said.append(f"view served at {uri}: open it with `rerun {uri}`")
     if plan.save is not None:
         sinks.append(rr.FileSink(plan.save))
         said.append(f"writing the view to {plan.save}; open it later with `rerun {plan.save}`")
