@@ -340,11 +340,16 @@ class ViewModel:
         ]
 
     def context(self, m: MPContext) -> list[Logged]:
-        """An MP change (a context with a new ``mp_id``): a text line and a point on the force plot."""
-        key = (m.mp_id, m.mp_name, m.fixture, m.attempt)
-        if self.last_mp is not None and self.last_mp[0] == m.mp_id:
+        """An MP change: a text line and a point on the force plot.
+
+        A change is a new primitive, fixture or attempt; a new set-point of the
+        same primitive (tracking sends one at 50 Hz, each with its own
+        ``mp_id``) is not one.
+        """
+        key = (m.mp_name, m.fixture, m.attempt)
+        if self.last_mp is not None and self.last_mp[1:] == key:
             return []
-        self.last_mp = key
+        self.last_mp = (m.mp_id, *key)
         self.markers += 1
         text = f"{m.fixture} attempt {m.attempt}: MP {m.mp_name} (set-point {m.mp_id})"
         return [

@@ -206,16 +206,17 @@ def test_every_zeta_transition_is_a_text_line_and_a_point_at_the_tick_that_showe
     assert model.markers == 1
 
 
-def test_an_mp_change_is_marked_once_however_often_its_context_is_sent_again() -> None:
+def test_an_mp_change_is_marked_once_however_many_set_points_of_that_mp_follow() -> None:
     import rerun as rr
 
     model = ViewModel(Scene())
     first = model.context(context(5, "contact"))
     again = model.context(context(5, "contact"))
-    second = model.context(context(6, "pause", stamp_ns=9_000_000))
+    tracking = model.context(context(6, "contact"))  # a new set-point of the same MP
+    second = model.context(context(7, "pause", stamp_ns=9_000_000))
 
     assert "MP contact" in values(one(first, "events/mp", rr.TextLog).text)[0]
-    assert again == []
+    assert again == [] and tracking == []
     assert "MP pause" in values(one(second, "events/mp", rr.TextLog).text)[0]
     assert one(second, "plots/markers/mp", rr.Scalars) is not None
     assert model.markers == 2
