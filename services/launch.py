@@ -85,6 +85,9 @@ LAST_LINES = 20  # log lines of a dead child shown in the report
 # route from its start; a view that is not up by then is waited for no longer [s].
 VIEW_START_TIMEOUT_S = 30.0
 VIEW = "view"  # the view's child name, role and token name (services.view.ROLE)
+# How long the view may take to stop (SIGTERM) before it is killed: niced on a busy machine,
+# it took more than the others' 5 s to draw its last frame and close its file (measured, load 13) [s].
+VIEW_STOP_TIMEOUT_S = 30.0
 # Processes that declare a liveliness token before the supervisor starts: (name, role).
 # Each declares keys.alive(role, role).
 BACKGROUND = (("sim", "sim"), ("estimator", "estimator"), ("vision", "vision"))
@@ -466,7 +469,11 @@ class Launcher:
         # Stopping is bounded (STOP_TIMEOUT_S, then SIGKILL): a second Ctrl-C must not cut it short.
         previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
-            codes = stop_all(self.children, STOP_TIMEOUT_S)
+            # The view last, and with longer to go: it runs niced, and writes its file's end
+            # only once it stops (killed, the file lacks its footer).
+            view = [c for c in self.children if c.name == VIEW]
+            codes = stop_all([c for c in self.children if c.name != VIEW], STOP_TIMEOUT_S)
+            codes.update(stop_all(view, VIEW_STOP_TIMEOUT_S))
             for c in self.children:  # grandchildren that outlived their parent
                 c.signal_group(signal.SIGKILL)
             return codes
