@@ -170,13 +170,13 @@ def open_sinks(rec: rr.RecordingStream, plan: SinkPlan, grpc_port: int, web_port
             rr.spawn(port=port, connect=False, executable_path=exe, hide_welcome_screen=True)
         except Exception as exc:  # rerun raises several kinds; none is fatal to the cell
             raise ClipFixError(f"could not spawn the rerun viewer {exe}: {exc}") from exc
-        sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/proxy"))
+        sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/relay"))
         said.append(f"rerun viewer spawned (pid of its own), listening on port {port}")
     if plan.serve:
         port = grpc_port if _port_free(grpc_port) else _free_port()
         relay = rr.RelayServerSink("127.0.0.1", port)
         sinks.append(relay)
-        uri = f"rerun+http://127.0.0.1:{port}/proxy"
+        uri = f"rerun+http://127.0.0.1:{port}/relay"
         said.append(f"view served at {uri}: open it with `rerun {uri}`")
     if plan.save is not None:
         sinks.append(rr.FileSink(plan.save))
