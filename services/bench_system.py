@@ -75,6 +75,7 @@ from common.access import Identity, write_credentials
 from common.bus import BusConfig, Credentials, Inbox, ZenohBus
 from common.keys import Keys
 from common.messages import SCHEMA_VERSION, ArmState, ContactEvent, MPContext, SimStatus
+from services.launch import VIEW_STOP_TIMEOUT_S
 from services.processes import (
     Child,
     free_port,
@@ -499,7 +500,9 @@ def _run_once(
             sup_exit = sup.returncode
             bad_states += _take_states(states, col)
     finally:
-        codes = stop_all(children)
+        # the view last, with longer to close its file (clipfix-launch's VIEW_STOP_TIMEOUT_S)
+        codes = stop_all([c for c in children if c.name != "view"])
+        codes.update(stop_all([c for c in children if c.name == "view"], VIEW_STOP_TIMEOUT_S))
     events, mp_names, first_state, applied = col.snapshot()
     samples, unmatched = match(events, mp_names, first_state, int(window_ms * 1e6), applied=applied)
     result = RunResult(
