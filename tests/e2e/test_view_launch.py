@@ -35,12 +35,11 @@ dz_m = 0.0
 [cable]
 start_fixture = "P4"
 """
-# What the view must have drawn, each at least once; the plots at 200 Hz of sim time give many rows.
+# The static scene, drawn once at the start.
+STATIC = ("/world/board", "/world/clips/P4", "/world/arms/left/base", "/world/arms/right/base")
+# What the view must have drawn on the sim_time timeline, each at least once (a plot's name and
+# colour are static rows of its own: not counted); the plots at 200 Hz of sim time give many rows.
 DRAWN_ONCE = (
-    "/world/board",
-    "/world/clips/P4",
-    "/world/arms/left/base",
-    "/world/arms/right/base",
     "/world/arms/left/links",
     "/world/arms/right/links",
     "/world/arms/left/joints",
@@ -95,13 +94,15 @@ def launch(*args: str) -> tuple[int, dict[str, Any], str]:
     return proc.returncode, json.loads(out), err
 
 
-def rows_by_entity(path: Path) -> Counter[str]:
-    """Rows of each entity in an .rrd, read back with rerun's own reader."""
+def rows_by_entity(path: Path, *, static: bool = False) -> Counter[str]:
+    """Rows of each entity in an .rrd, read back with rerun's own reader: on the timelines, or
+    (``static``) the timeless ones."""
     from rerun.chunk import RrdReader
 
     rows: Counter[str] = Counter()
     for chunk in RrdReader(path).stream():
-        rows[chunk.entity_path] += chunk.num_rows
+        if chunk.is_static == static:
+            rows[chunk.entity_path] += chunk.num_rows
     return rows
 
 
@@ -151,6 +152,8 @@ def test_a_fast_launch_with_the_view_gives_the_result_without_it_and_a_file_with
     from rerun.chunk import RrdReader
 
     assert len(RrdReader(rrd).store()) > 0  # store() needs the footer: the view closed its file
+    static = rows_by_entity(rrd, static=True)
+    assert [e for e in STATIC if static[e] != 1] == [], static
     rows = rows_by_entity(rrd)
     missing = [e for e in DRAWN_ONCE if rows[e] < 1]
     assert missing == [], sorted(rows)
