@@ -362,7 +362,6 @@ class RunResult:
     def to_json(self) -> dict[str, object]:
         view = {} if self.view_rrd_bytes is None else {"view_rrd_bytes": self.view_rrd_bytes}
         return {
-            **view,
             "fixture": self.fixture,
             "seed": self.seed,
             "supervisor": {0: "success", None: "timed out"}.get(self.supervisor_exit, "failed"),
@@ -376,6 +375,7 @@ class RunResult:
             "ticks": [s.ticks for s in self.samples],
             "unmatched": [u.to_json() for u in self.unmatched],
             "bad_states": self.bad_states,
+            **view,
         }
 
 
