@@ -79,6 +79,7 @@ STATUS_PERIOD_S = 10.0  # the counters in the log [s, wall]
 DEFAULT_GRPC_PORT = 9876  # rerun's own defaults
 DEFAULT_WEB_PORT = 9090
 EXIT_NO_VIEWER = 3
+FLUSH_TIMEOUT_S = 10.0  # at exit, how long the sinks may take to take the last of the view [s]
 
 M = TypeVar("M", bound=Message)
 T = TypeVar("T")  # what a drawing takes: a message, or a batch of them
@@ -165,13 +166,15 @@ def open_sinks(rec: rr.RecordingStream, plan: SinkPlan, grpc_port: int, web_port
         exe = _viewer_executable()
         if exe is None:
             raise ClipFixError("no rerun viewer found beside this Python or on PATH (pip install rerun-sdk)")
-        port = grpc_port if _port_free(grpc_port) else _free_port()
+        # As rerun does: a viewer already listening on the port is sent the new recording
+        # (one window for run after run); otherwise one is started there.
+        port = grpc_port
         try:
-            rr.spawn(port=port, connect=False, executable_path=exe, hide_welcome_screen=True)
+            rr.spawn(port=port, connect=False, executable_path=exe, hide_welcome_screen=True, recording=rec)
         except Exception as exc:  # rerun raises several kinds; none is fatal to the cell
             raise ClipFixError(f"could not spawn the rerun viewer {exe}: {exc}") from exc
         sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{port}/relay"))
-        said.append(f"rerun viewer spawned (pid of its own), listening on port {port}")
+        said.append(f"the view goes to the rerun viewer on port {port} (started unless one was open)")
     if plan.serve:
         port = grpc_port if _port_free(grpc_port) else _free_port()
         relay = rr.RelayServerSink("127.0.0.1", port)
@@ -190,6 +193,19 @@ def open_sinks(rec: rr.RecordingStream, plan: SinkPlan, grpc_port: int, web_port
     except Exception as exc:
         raise ClipFixError(f"could not open the view's sinks: {exc}") from exc
     return said
+
+
+def close_sinks(rec: rr.RecordingStream) -> None:
+    """Flush every sink and close them (a file's footer is written here).
+
+    A viewer that went away (its window closed) fails the flush of its sink:
+    logged, and the others, the file among them, are still closed.
+    """
+    try:
+        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+    except Exception as exc:  # rerun raises RuntimeError for a sink it cannot reach
+        logger.warning("could not flush the view to every sink: %s", exc)
+    rec.disconnect()
 
 
 def _free_port() -> int:
@@ -404,8 +420,7 @@ def main(argv: list[str] | None = None) -> int:
             logger.info("stopped: %s", node.status())
             if node.events_dropped:
                 logger.warning("%d events, contexts or truth windows were dropped", node.events_dropped)
-    rec.flush()
-    rec.disconnect()  # the file's footer is written here
+    close_sinks(rec)
     return 0
 
 
