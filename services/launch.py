@@ -13,6 +13,7 @@ works.
     clipfix-launch --fast --json | jq .     # lock-step clock (same seed, same result), JSON result
     clipfix-launch --secure                 # every process a client of a router with access control
     clipfix-launch --view [--save run.rrd]  # and a live view of it (clipfix-view), saved to a file
+    clipfix-launch --record run.mcap        # every bus sample recorded (clipfix-recorder; or run.cfxrec)
 
 With ``--secure`` a zenoh router (``clipfix-router``) listens on the endpoint
 instead of the sim; every process connects to it as a zenoh client and logs
@@ -90,7 +91,9 @@ VIEW = "view"  # the view's child name, role and token name (services.view.ROLE)
 VIEW_STOP_TIMEOUT_S = 30.0
 # Processes that declare a liveliness token before the supervisor starts: (name, role).
 # Each declares keys.alive(role, role).
-BACKGROUND = (("sim", "sim"), ("estimator", "estimator"), ("vision", "vision"))
+BACKGROUND = (("sim", "sim"), ("estimator", "estimator"), ("vision", "vision"), ("recorder", "recorder"))
+# Stopped after the others, so that they record and draw the route to its end.
+LAST_TO_STOP = ("recorder", VIEW)
 # The sim's clocks: real time; lock-step with every process, so that a run depends on
 # its seed alone and not on the machine's speed (--fast); free-running (benchmarks).
 CLOCKS = ("realtime", "lockstep", "free")
@@ -305,6 +308,11 @@ class Launcher:
             )
         vision = [*self._bus(Identity.VISION), *self._common(), "--seed", str(a.seed)]
         argv["vision"] = python_module("services.vision", *vision, *self._lockstep())
+        if a.record:
+            out = ["--out", str(Path(a.record).resolve()), "--note", "clipfix-launch"]
+            argv["recorder"] = python_module(
+                "services.recorder", *self._bus(Identity.RECORDER), *self._common(), *out
+            )
         return argv
 
     def view_argv(self) -> list[str] | None:
@@ -469,11 +477,12 @@ class Launcher:
         # Stopping is bounded (STOP_TIMEOUT_S, then SIGKILL): a second Ctrl-C must not cut it short.
         previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
-            # The view last, and with longer to go: it runs niced, and writes its file's end
-            # only once it stops (killed, the file lacks its footer).
-            view = [c for c in self.children if c.name == VIEW]
-            codes = stop_all([c for c in self.children if c.name != VIEW], STOP_TIMEOUT_S)
-            codes.update(stop_all(view, VIEW_STOP_TIMEOUT_S))
+            # The recorder and the view last, and with longer to go: they take every sample
+            # to the end, and each writes its file's end only once it stops (the view runs
+            # niced; killed, its file lacks its footer).
+            last = [c for c in self.children if c.name in LAST_TO_STOP]
+            codes = stop_all([c for c in self.children if c.name not in LAST_TO_STOP], STOP_TIMEOUT_S)
+            codes.update(stop_all(last, VIEW_STOP_TIMEOUT_S))
             for c in self.children:  # grandchildren that outlived their parent
                 c.signal_group(signal.SIGKILL)
             return codes
@@ -615,6 +624,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--save", metavar="FILE.rrd", help="with --view: write the view to FILE.rrd (rerun FILE.rrd)"
     )
+    p.add_argument(
+        "--record",
+        metavar="FILE",
+        help="also record every bus sample of the run (clipfix-recorder) to FILE: MCAP if it ends "
+        "in .mcap (opens in Foxglove, docs/mcap.md), else .cfxrec; the supervisor starts once the "
+        "recorder is up, so the file holds the whole route",
+    )
     p.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, default="INFO")
     add_safety_arguments(p)
     add_fault_arguments(p)
@@ -646,6 +662,18 @@ def check_faults(faults: FaultRates, clock: str) -> None:
         )
 
 
+def check_record_path(path: Path) -> None:
+    """Refuse a ``--record`` file the recorder would refuse, before anything starts.
+
+    Raises:
+        ConfigError: the file exists (a record is never overwritten), or its folder does not.
+    """
+    if path.exists():
+        raise ConfigError("record", str(path), "exists (a record is never overwritten): remove it first")
+    if not path.resolve().parent.is_dir():
+        raise ConfigError("record", str(path), "must be a file in an existing folder")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -660,6 +688,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError("save", args.save, "is the view's file: give --view with it")
         if args.save and not Path(args.save).resolve().parent.is_dir():
             raise ConfigError("save", args.save, "must be a file in an existing folder")
+        if args.record:
+            check_record_path(Path(args.record))
         clock = clock_of(args)
         check_faults(fault_rates(args), clock)
     except ClipFixError as exc:
