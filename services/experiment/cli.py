@@ -53,12 +53,17 @@ from services.experiment.trials import (
     score,
     table_settings,
 )
+from services.launch import EXIT_TIMEOUT
 from sim.scene import SensorModel, load_scene
 
 EXIT_LIVE_DIFFERS = 3
 FIG5_SETTING = Setting("I", "exp", "P2", "C1", "M", "P2", "exp")  # the paper's Fig. 5: an exponential push
 TABLE3_DZ_MM = (-10.0, -5.0, 0.0, 5.0, 10.0)
-LAUNCH_TIMEOUT_S = 1500.0
+# A launch's wall-clock limit (its --timeout-s). On the lock-step clock its result depends on its
+# seed alone, and only its duration on the machine: the longest route (8 iterations at one
+# fixture) took more than 900 s on 2 cores at load ~20, against ~100 s idle [s].
+LAUNCH_TIMEOUT_S = 3600.0
+LAUNCHER_STOP_S = 60.0  # for the launcher to stop its children once its own limit passed [s]
 
 
 def _sensor_overrides(base: SensorModel, items: list[str]) -> SensorModel:
@@ -354,12 +359,27 @@ def detect(trials: int, workers: int | None = None) -> dict[str, Any]:
 def _launch(argv_extra: list[str], seed: int) -> dict[str, Any]:
     from services.bench_sweep import launch_json
 
-    code, result, _log = launch_json("--seed", str(seed), *argv_extra, timeout_s=LAUNCH_TIMEOUT_S)
+    code, result, _log = launch_json(
+        "--seed", str(seed), "--timeout-s", f"{LAUNCH_TIMEOUT_S:g}", *argv_extra,
+        timeout_s=LAUNCH_TIMEOUT_S + LAUNCHER_STOP_S,
+    )  # fmt: skip
+    if code == EXIT_TIMEOUT:
+        # The machine's, not the cell's: reported, and run again by --resume.
+        result["error"] = f"{result.get('error')} (run again with --resume)"
     fixtures = [
         {k: f.get(k) for k in ("fixture", "clip", "iterations", "outcome", "truth")}
         for f in result.get("fixtures", [])
     ]
     return {"exit_code": code, "fixtures": fixtures, "error": result.get("error")}
+
+
+def kept_launch(path: Path) -> dict[str, Any] | None:
+    """A Table III launch that ``--resume`` keeps: its stored result, unless there is none or
+    it timed out (the machine was slow: that says nothing about the cell, so it runs again)."""
+    if not path.exists():
+        return None
+    kept: dict[str, Any] = json.loads(path.read_text())
+    return None if kept.get("exit_code") == EXIT_TIMEOUT else kept
 
 
 def cmd_table3(args: argparse.Namespace) -> None:
@@ -377,7 +397,7 @@ def cmd_table3(args: argparse.Namespace) -> None:
         with tempfile.TemporaryDirectory(prefix="clipfix-table3-") as tmp:
             for mode, name, seed, dz in plan:
                 path = out / f"{name}.json"
-                kept = json.loads(path.read_text()) if args.resume and path.exists() else None
+                kept = kept_launch(path) if args.resume else None
                 if kept is None:
                     # The lock-step clock: a launch's result depends on its seed alone.
                     extra = ["--fast", *(["--no-estimation"] if mode == "without" else [])]
