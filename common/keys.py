@@ -10,6 +10,7 @@ Layout (``<cell>`` isolates one robot cell, so two cells can share a network)::
     clipfix/<cell>/sim/shape                CableShape, the true cable (vision's input)
     clipfix/<cell>/sim/status               SimStatus
     clipfix/<cell>/estimator/{indicators,status}
+    clipfix/<cell>/estimator/reflex/<detector>  ContactEvent, for the robot side's reflexes alone
     clipfix/<cell>/estimator/events/<detector>  ContactEvent, one key a detector
     clipfix/<cell>/supervisor/{context,status}
     clipfix/<cell>/supervisor/query/<name>  queryables, e.g. "status", "abort"
@@ -113,13 +114,10 @@ class Keys:
     def estimator_reflex(self, detector: str) -> str:
         """The same events of one detector for the robot side's reflexes alone (never dropped).
 
-        The estimator sends each event here first, then on :meth:`estimator_event`.
-        A put costs per subscriber, in the publishing thread: measured in the
-        estimator (``clipfix-bench system``'s runs), the skill's event to its
-        three subscribers (sim, supervisor, bench) took 0.26-0.43 ms (p50) to
-        put, to the sim alone 0.15 ms, and the sim then drained it 0.48 instead
-        of 0.59-0.81 ms after it was made. Outside ``estimator/events/**``, so
-        no reader of all events takes it twice.
+        The estimator sends each event here first, then on :meth:`estimator_event`:
+        a put costs per subscriber, in the publishing thread, so the sim's copy
+        goes out before the other subscribers' (measured: docs/performance.md).
+        Outside ``estimator/events/**``, so no reader of all events takes it twice.
         """
         return self._key("estimator", "reflex", _segment("detector", detector))
 

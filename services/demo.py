@@ -47,7 +47,7 @@ SETTLED_FOR_S = 0.1
 STRETCH_S = 0.3
 PAUSE_S = 0.3  # least pause [s]
 NO_CONTACT_N = 1.0  # below this clip force the cable only grazed the clip [N]
-# The paper's reading of a contact-state sequence (METHOD.md).
+# The paper's reading of a contact-state sequence (Chen et al., the clip-fixing diagnosis).
 DIAGNOSIS = {
     (0,): "missed contact",
     (0, 1): "entry blockage",

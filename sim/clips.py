@@ -41,7 +41,7 @@ FINGER_RANGE_RAD = 0.6  # how far a finger can open [rad]
 FINGER_CLOSE_RAD = 0.02  # how far past its rest pose it can close [rad]
 # The clip's back is a solid block, not a plate: a thin cable that snaps in
 # whips into the pocket at up to ~1.5 m/s and crossed a 4 mm wall within a
-# few physics steps (the S cable in C1 left through it, measured), which no
+# few physics steps (the S cable in C1 left through it; docs/performance.md), which no
 # moulded clip allows. 12 mm holds every cable of the catalogue.
 REAR_WALL_THICKNESS_M = 0.012
 LIP_DEPTH_M = 0.002

@@ -41,8 +41,8 @@ def fires(cmd: MPCommand, event: ContactEvent) -> bool:
         bool(cmd.trigger_detector)
         and event.detector == cmd.trigger_detector
         and event.attempt == cmd.trigger_attempt
-        # Lists, not np.array_equal: 0.3 instead of 2.1 us (hot), and the same
-        # for these 1-D sequences of 0 and 1 (a length differs, or an entry).
+        # Lists, not np.array_equal: cheaper for these short sequences
+        # (docs/performance.md), and the same answer for 1-D sequences of 0 and 1.
         and event.zeta.tolist() == cmd.trigger_zeta.tolist()
     )
 

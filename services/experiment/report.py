@@ -17,7 +17,7 @@ from services.experiment.trials import FC_SWEEP_N, Setting
 
 LABEL = {"fc": "F_c", "dfdt": "df_c/dt", "cci": "rho_c (ours)", "cusum": "CUSUM"}
 ORDER = ("fc", "dfdt", "cci", "cusum")  # the paper's column order, then ours beyond it
-# The paper's counts out of 10 (METHOD.md, Tables I and II); CUSUM is not in the paper.
+# The paper's counts out of 10 (Chen et al., Tables I and II); CUSUM is not in the paper.
 PAPER: dict[str, dict[str, dict[str, dict[str, int]]]] = {
     "I": {
         "fc": {"linear": {"P1": 10, "P2": 10, "P3": 9}, "log": {"P1": 10, "P2": 10, "P3": 9},
