@@ -60,8 +60,8 @@ EXIT_LIVE_DIFFERS = 3
 FIG5_SETTING = Setting("I", "exp", "P2", "C1", "M", "P2", "exp")  # the paper's Fig. 5: an exponential push
 TABLE3_DZ_MM = (-10.0, -5.0, 0.0, 5.0, 10.0)
 # A launch's wall-clock limit (its --timeout-s). On the lock-step clock its result depends on its
-# seed alone, and only its duration on the machine: the longest route (8 iterations at one
-# fixture) took more than 900 s on 2 cores at load ~20, against ~100 s idle [s].
+# seed alone, and only its duration on the machine: a long route on a loaded machine takes
+# many times its idle wall time (docs/performance.md) [s].
 LAUNCH_TIMEOUT_S = 3600.0
 LAUNCHER_STOP_S = 60.0  # for the launcher to stop its children once its own limit passed [s]
 
@@ -251,7 +251,7 @@ def cmd_live(args: argparse.Namespace, table: str) -> bool:
             else:
                 jobs.append((s, k, args.seed, p))
     # A live trial's sim, estimator and commander take turns on the clock, so trials side by side
-    # fill the CPUs: on 2 cores, two trials took 27 s with 2 workers, 34 s one after the other.
+    # fill the CPUs (docs/performance.md: two workers beat one on 2 cores).
     workers = args.workers or os.cpu_count() or 1
     t0 = time.perf_counter()
     bar = _progress(len(rows) + len(jobs), len(rows), f"table {table} live")
