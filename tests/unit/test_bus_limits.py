@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import common.bus
+import common.bus.base
 from common.bus import BusConfig, InMemoryBus, InMemoryNetwork, ZenohBus
 from common.keys import Keys
 from common.messages import (
@@ -67,13 +67,13 @@ def test_every_kind_has_a_size_cap_well_above_its_real_messages() -> None:
 def test_a_payload_over_its_cap_is_refused_unread_and_counted(pair, monkeypatch) -> None:
     sender, receiver = pair
     decoded: list[bytes] = []
-    real_decode = common.bus.decode
+    real_decode = common.bus.base.decode
 
     def spy(data: bytes, *args: object) -> object:
         decoded.append(data)
         return real_decode(data, *args)
 
-    monkeypatch.setattr(common.bus, "decode", spy)
+    monkeypatch.setattr(common.bus.base, "decode", spy)
     got: list[ArmState] = []
     receiver.subscribe(KEYS.arm_state("left"), got.append, expect=ArmState)
 
