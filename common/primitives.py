@@ -19,8 +19,8 @@ from common.frames import quat_to_mat
 from common.messages import MPCommand
 from common.profiles import PROFILES
 from common.setpoints import mp_command
+from common.vocabulary import ARMS
 
-ARMS: Final = ("left", "right")
 # Stiffness of the held axes [N/m]: x keeps the segment taut, z the height.
 K_X_N_M: Final = 3000.0
 K_Z_N_M: Final = 2000.0

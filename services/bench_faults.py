@@ -62,6 +62,7 @@ from common.messages import (
 from common.record import RecordReader
 from common.renewal import RENEW_EVERY_S, Renewer
 from common.setpoints import mp_command
+from common.vocabulary import ARMS
 from services.processes import Child, free_port, python_module, sim_cpu_args, spawn
 from services.recorder import SYNC_PERIOD_S
 from sim.safety import SafetyLimits
@@ -80,7 +81,6 @@ RESTART_RECOVERY_S = 2.0  # sim time of a restarted sim by which the supervisor 
 LOSSY_MAX_POINTS = 10.0  # detection success may differ by this many points at 5 % loss
 LOSSY_TIMEOUT_S = 1800.0  # one live Table I [s]
 ROUTE_TIMEOUT_S = 300.0  # wall time for the supervisor to finish its route after a restart [s]
-ARMS = ("left", "right")
 LIMITS = SafetyLimits()
 
 

@@ -75,6 +75,7 @@ from common.access import Identity, write_credentials
 from common.bus import BusConfig, Credentials, Inbox, ZenohBus
 from common.keys import Keys
 from common.messages import SCHEMA_VERSION, ArmState, ContactEvent, MPContext, SimStatus
+from common.vocabulary import ARMS
 from services.launch import VIEW_STOP_TIMEOUT_S
 from services.processes import (
     Child,
@@ -88,7 +89,6 @@ from services.processes import (
 from services.router import client_args, router_argv
 
 CELL = "bench"
-ARMS = ("left", "right")
 TARGET_REACTION_P99_MS = 2.0
 DEFAULT_FIXTURES = ("P4", "P3")  # P4: nominal, one iteration; P3: blocked first, 2-3 iterations
 MATCH_WINDOW_MS = 100.0  # a switch later than this after an event is not a reaction to it

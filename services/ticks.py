@@ -38,9 +38,9 @@ from common.errors import ConfigError
 from common.frames import along, insertion_axis
 from common.messages import ArmState, MPContext
 from common.streams import JUMP_TICKS, REWIND_TICKS, StreamGate, Verdict
+from common.vocabulary import ARMS
 from services.core.estimator import Phase
 
-ARMS = ("left", "right")
 CONTEXTS_KEPT = 256
 
 

@@ -93,8 +93,8 @@ from enum import IntEnum
 from typing import NamedTuple
 
 from common.errors import ConfigError
+from common.vocabulary import DETECTORS
 
-DETECTORS = ("cci", "fc", "dfdt", "cusum")
 CCI, FC, DFDT, CUSUM = range(4)
 
 

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import rerun as rr
 
+from common.vocabulary import DETECTORS
 from services.core.estimator import EstimatorConfig
 from sim import panda
 from sim.clips import FINGER_THICKNESS_M, FLARE_LENGTH_Y_M, REAR_WALL_THICKNESS_M
@@ -49,7 +50,6 @@ if TYPE_CHECKING:  # the messages module loads msgpack; a pure core takes the ty
         MPContext,
     )
 
-DETECTORS = ("cci", "fc", "dfdt", "cusum")  # common.messages.DETECTORS, without its msgpack
 Z_BAND = EstimatorConfig().Z  # the estimator's z-score (2.807): the band is mu ± Z sigma
 STATE_STACK = 1.5  # detector i's state is drawn at state + STATE_STACK * i, so no line hides another
 FORCE_ARROW_M_PER_N = 0.005  # arrow length per newton: 20 N is a 10 cm arrow [m/N]

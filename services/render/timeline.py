@@ -27,8 +27,8 @@ from common.errors import ConfigError
 from common.keys import Keys
 from common.messages import ArmState, CableShape, ClipTruth, MPContext, decode
 from common.record import Record, RecordReader
+from common.vocabulary import ARMS
 
-ARMS = ("left", "right")
 M = TypeVar("M", ArmState, CableShape, ClipTruth, MPContext)
 NS_PER_S = 1_000_000_000
 
