@@ -21,21 +21,20 @@ import sys
 import threading
 import time
 from collections import deque
+from contextlib import ExitStack
+from dataclasses import dataclass
 
 import numpy as np
 
-from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
+from common.bus import ZenohBus, add_bus_arguments
 from common.cli import (
     SHORT_SLICE_US,
     CpuLatencyRequest,
     add_cpu_latency,
     add_log_level,
     freeze_gc,
-    refuse,
     request_short_slice,
-    start_logging,
 )
-from common.errors import ClipFixError
 from common.keys import Keys
 from common.messages import (
     MP_PHASES,
@@ -46,13 +45,15 @@ from common.messages import (
     Indicators,
     MPContext,
 )
+from common.node import Node, Running, Setup, add_cell_argument, run_node
 from common.throttle import ThrottledLog
+from common.vocabulary import Role
 from services.core.estimator import DETECTORS, ContactEstimator, EstimatorConfig, Output
 from services.ticks import Tick, TickAssembler
 
 logger = logging.getLogger("clipfix.estimator")
 
-ROLE = "estimator"
+ROLE = Role.ESTIMATOR
 STATUS_PERIOD_S = 1.0
 COST_WINDOW = 1000
 RT_PRIORITY = 0  # off: on SCHED_FIFO a zenoh runtime thread starves the others (measured)
@@ -318,7 +319,7 @@ def contact_event_of(
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="clipfix-estimator", description=__doc__.split("\n\n")[0])
-    p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
+    add_cell_argument(p)
     d = EstimatorConfig()
     p.add_argument("--window-ms", type=float, default=d.window_s * 1e3, help="Bartlett window [ms]")
     p.add_argument("--E", type=float, default=d.E, help="CEI establishment threshold")
@@ -349,32 +350,50 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    start_logging(args.log_level)
+@dataclass(frozen=True)
+class _Resolved:
+    """The estimator's config and the CPU latency it holds while it runs."""
+
+    estimator: EstimatorConfig
+    cpu_latency: CpuLatencyRequest
+
+
+def configure(args: argparse.Namespace, keys: Keys) -> _Resolved:
+    """The estimator's thresholds from the command line, and its threads' scheduler slice."""
+    config = EstimatorConfig(window_s=args.window_ms * 1e-3, E=args.E, Z=args.Z, F_c_n=args.F_c)
+    cpu_latency = CpuLatencyRequest(args.cpu_latency_us)
+    if args.slice_us:
+        request_short_slice(args.slice_us)  # before the bus: its threads inherit it
+    return _Resolved(config, cpu_latency)
+
+
+def prepare(setup: Setup[_Resolved], stack: ExitStack) -> None:
+    """Log the config and hold the CPU latency request while the bus is open."""
+    logger.info("config %s", setup.config.estimator)
+    logger.info("bus %s, cell %s", setup.bus_config, setup.args.cell)
+    stack.enter_context(setup.config.cpu_latency)
+
+
+def serve(run: Running[_Resolved]) -> int:
+    """Estimate until shutdown, a status every STATUS_PERIOD_S."""
+    args = run.args
+    node = EstimatorNode(
+        run.bus, run.keys, run.config.estimator, rt_priority=args.rt_priority, lockstep=args.lockstep
+    )
+    freeze_gc()
+    run.alive()
     try:
-        keys = Keys(args.cell)
-        config = EstimatorConfig(window_s=args.window_ms * 1e-3, E=args.E, Z=args.Z, F_c_n=args.F_c)
-        bus_config = BusConfig.from_args(args)
-        cpu_latency = CpuLatencyRequest(args.cpu_latency_us)
-        if args.slice_us:
-            request_short_slice(args.slice_us)  # before the bus: its threads inherit it
-    except ClipFixError as exc:
-        return refuse("clipfix-estimator", exc)
-    logger.info("config %s", config)
-    logger.info("bus %s, cell %s", bus_config, args.cell)
-    with Shutdown() as shutdown, cpu_latency, ZenohBus(bus_config) as bus:
-        node = EstimatorNode(bus, keys, config, rt_priority=args.rt_priority, lockstep=args.lockstep)
-        freeze_gc()
-        bus.declare_alive(keys.alive(ROLE, ROLE))
-        try:
-            while not shutdown.wait(STATUS_PERIOD_S):
-                node.publish_status()
-        finally:
-            node.close()
-            st = node.publish_status()
-            logger.info("stopped: %s", st.message)
+        while not run.shutdown.wait(STATUS_PERIOD_S):
+            node.publish_status()
+    finally:
+        node.close()
+        st = node.publish_status()
+        logger.info("stopped: %s", st.message)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Node("clipfix-estimator", ROLE, build_parser(), configure, serve, prepare=prepare), argv)
 
 
 if __name__ == "__main__":

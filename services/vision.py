@@ -25,22 +25,25 @@ import logging
 import sys
 import threading
 import time
+from contextlib import ExitStack
 
 import numpy as np
 
-from common.bus import Bus, BusConfig, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import add_log_level, refuse, run_in_background, start_logging
+from common.bus import Bus, add_bus_arguments
+from common.cli import add_log_level, run_in_background
 from common.clock import ClockFollower
-from common.errors import ClipFixError, ConfigError
+from common.errors import ConfigError
 from common.keys import Keys
 from common.messages import VISION_CLOCK_ROLE, CableShape
+from common.node import Node, Running, Setup, add_cell_argument, run_node
 from common.streams import StreamGate, Verdict
 from common.throttle import ThrottledLog
+from common.vocabulary import Role
 from services.core.vision import VisionConfig, VisionFrame, VisionStub
 
 logger = logging.getLogger("clipfix.vision")
 
-ROLE = "vision"
+ROLE = Role.VISION
 STATUS_PERIOD_S = 5.0  # status line in the log [s, wall]
 WAKE_S = 0.5  # how often the main thread checks the input's silence [s, wall]
 # No true shape for this long: warn once (the sim may be restarting) and keep waiting [s, wall].
@@ -155,7 +158,7 @@ class VisionNode:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="clipfix-vision", description=__doc__.split("\n\n")[0])
     d = VisionConfig()
-    p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
+    add_cell_argument(p)
     p.add_argument(
         "--rate-hz", type=float, default=d.rate_hz, help=f"frame rate in sim time (default {d.rate_hz:g})"
     )
@@ -183,46 +186,53 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    start_logging(args.log_level)
-    try:
-        keys = Keys(args.cell)
-        config = VisionConfig(
-            rate_hz=args.rate_hz, noise_m=args.noise_mm * 1e-3, latency_s=args.latency_ms * 1e-3
-        )
-        bus_config = BusConfig.from_args(args)
-        if args.seed < 0:
-            raise ConfigError("seed", args.seed, "must be >= 0")
-    except ClipFixError as exc:
-        return refuse("clipfix-vision", exc)
+def configure(args: argparse.Namespace, keys: Keys) -> VisionConfig:
+    """The stub's config from the command line; refuses a negative seed."""
+    config = VisionConfig(
+        rate_hz=args.rate_hz, noise_m=args.noise_mm * 1e-3, latency_s=args.latency_ms * 1e-3
+    )
+    if args.seed < 0:
+        raise ConfigError("seed", args.seed, "must be >= 0")
+    return config
+
+
+def prepare(setup: Setup[VisionConfig], stack: ExitStack) -> None:
+    """Log the config; off the lock-step clock, run at low priority."""
+    args = setup.args
     if not args.lockstep:  # in lock-step the sim's shape ticks wait for it
         run_in_background()  # 30 Hz: it yields to the 1 kHz loops
-    logger.info("config %s, seed %d%s", config, args.seed, ", lock-step" if args.lockstep else "")
-    logger.info("bus %s, cell %s", bus_config, args.cell)
-    with Shutdown() as shutdown, ZenohBus(bus_config) as bus:
-        node = VisionNode(
-            bus, keys, VisionStub(config, np.random.default_rng(args.seed)), lockstep=args.lockstep
-        )
-        bus.declare_alive(keys.alive(ROLE, ROLE))
-        warned = False
-        last_status = time.monotonic()
-        try:
-            while not shutdown.wait(WAKE_S):
-                idle = node.idle_s()
-                if idle > NO_INPUT_WARN_S and not warned:
-                    logger.warning("no cable shape for %.0f s on %s; still waiting", idle, keys.sim_shape())
-                    warned = True
-                elif idle < NO_INPUT_WARN_S and warned:
-                    logger.info("cable shapes again on %s", keys.sim_shape())
-                    warned = False
-                if time.monotonic() - last_status >= STATUS_PERIOD_S:
-                    logger.info("status: %s", node.status())
-                    last_status = time.monotonic()
-        finally:
-            node.close()
-            logger.info("stopped: %s", node.status())
+    logger.info("config %s, seed %d%s", setup.config, args.seed, ", lock-step" if args.lockstep else "")
+    logger.info("bus %s, cell %s", setup.bus_config, args.cell)
+
+
+def serve(run: Running[VisionConfig]) -> int:
+    """Publish frames until shutdown, saying when the sim's shapes stop and come back."""
+    keys = run.keys
+    stub = VisionStub(run.config, np.random.default_rng(run.args.seed))
+    node = VisionNode(run.bus, keys, stub, lockstep=run.args.lockstep)
+    run.alive()
+    warned = False
+    last_status = time.monotonic()
+    try:
+        while not run.shutdown.wait(WAKE_S):
+            idle = node.idle_s()
+            if idle > NO_INPUT_WARN_S and not warned:
+                logger.warning("no cable shape for %.0f s on %s; still waiting", idle, keys.sim_shape())
+                warned = True
+            elif idle < NO_INPUT_WARN_S and warned:
+                logger.info("cable shapes again on %s", keys.sim_shape())
+                warned = False
+            if time.monotonic() - last_status >= STATUS_PERIOD_S:
+                logger.info("status: %s", node.status())
+                last_status = time.monotonic()
+    finally:
+        node.close()
+        logger.info("stopped: %s", node.status())
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Node("clipfix-vision", ROLE, build_parser(), configure, serve, prepare=prepare), argv)
 
 
 if __name__ == "__main__":
