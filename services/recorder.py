@@ -28,19 +28,24 @@ import logging
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass
 
-from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import EXIT_WRITE_FAILED, add_log_level, refuse, start_logging
-from common.errors import ClipFixError, ConfigError
+from common.bus import add_bus_arguments
+from common.cli import EXIT_WRITE_FAILED, add_log_level
+from common.errors import ConfigError
 from common.files import WriteFailed
 from common.keys import Keys
+from common.node import Exit, Node, Running, Setup, add_cell_argument, run_node
 from common.record import RecordWriter
 from common.record_mcap import McapRecordWriter
 from common.records import RecordSink
+from common.vocabulary import Role
 
 logger = logging.getLogger("clipfix.recorder")
 
-ROLE = "recorder"
+ROLE = Role.RECORDER
 DRAIN_PERIOD_S = 0.050  # how often the main thread writes the queue out [s]
 SYNC_PERIOD_S = 0.5  # longest time from a sample's receipt to its being on disk [s]: what a crash loses
 # Samples the queue holds before it drops: ~10 s of a cell at ~5000 samples/s
@@ -159,7 +164,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog=__doc__.split("\n\n")[-1],
     )
-    p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
+    add_cell_argument(p)
     p.add_argument("--out", required=True, metavar="FILE", help="record file to create")
     p.add_argument(
         "--format",
@@ -191,43 +196,45 @@ def open_writer(
     return RecordWriter(out, cell, note, overwrite=overwrite)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    start_logging(args.log_level)
+@dataclass(frozen=True)
+class _Recording:
+    """The open file and the recorder that fills it."""
+
+    writer: RecordWriter | McapRecordWriter
+    recorder: Recorder
+
+
+def configure(args: argparse.Namespace, keys: Keys) -> _Recording:
+    """Open the record file; one that cannot be created ends the process with EXIT_WRITE_FAILED."""
     try:
-        keys = Keys(args.cell)
-        bus_config = BusConfig.from_args(args)
         writer = open_writer(args.out, args.cell, args.note, args.format, overwrite=args.overwrite)
-    except ClipFixError as exc:
-        return refuse("clipfix-recorder", exc)
     except WriteFailed as exc:
         print(f"clipfix-recorder: {exc}", file=sys.stderr)
-        return EXIT_WRITE_FAILED
-    recorder = Recorder(writer, args.max_queue)
+        raise Exit(EXIT_WRITE_FAILED) from exc
+    return _Recording(writer, Recorder(writer, args.max_queue))
+
+
+@contextmanager
+def _recording(setup: Setup[_Recording]) -> Iterator[None]:
+    """Hold the file open around the bus; a failed write ends the process with EXIT_WRITE_FAILED."""
+    args, writer, recorder = setup.args, setup.config.writer, setup.config.recorder
     logger.info(
         "recording %s to %s as %s (queue %d samples, on disk within %g s)",
-        keys.everything(),
+        setup.keys.everything(),
         args.out,
         type(writer).__name__,
         args.max_queue,
         SYNC_PERIOD_S,
     )
-    logger.info("bus %s", bus_config)
+    logger.info("bus %s", setup.bus_config)
     t0 = time.monotonic()
     try:
-        with writer, Shutdown() as shutdown, ZenohBus(bus_config) as bus:
-            sub = bus.subscribe_raw(keys.everything(), recorder.on_sample)
-            bus.declare_alive(keys.alive(ROLE, ROLE))
-            try:
-                while not shutdown.wait(DRAIN_PERIOD_S):
-                    recorder.drain()
-            finally:
-                sub.undeclare()
-                recorder.close()
+        with writer:
+            yield
     except WriteFailed as exc:
         logger.error("%s; the file holds what was synced before (%d syncs)", exc, recorder.syncs)
         logger.info("%s", recorder.summary())
-        return EXIT_WRITE_FAILED
+        raise Exit(EXIT_WRITE_FAILED) from exc
     logger.info("stopped after %.1f s, %s: %s", time.monotonic() - t0, args.out, recorder.summary())
     if recorder.dropped:
         logger.warning(
@@ -235,7 +242,29 @@ def main(argv: list[str] | None = None) -> int:
             sum(recorder.dropped.values()),
             args.max_queue,
         )
+
+
+def prepare(setup: Setup[_Recording], stack: ExitStack) -> None:
+    """The file stays open until the bus has closed."""
+    stack.enter_context(_recording(setup))
+
+
+def serve(run: Running[_Recording]) -> int:
+    """Write every sample of the cell until shutdown."""
+    recorder = run.config.recorder
+    sub = run.bus.subscribe_raw(run.keys.everything(), recorder.on_sample)
+    run.alive()
+    try:
+        while not run.shutdown.wait(DRAIN_PERIOD_S):
+            recorder.drain()
+    finally:
+        sub.undeclare()
+        recorder.close()
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Node("clipfix-recorder", ROLE, build_parser(), configure, serve, prepare=prepare), argv)
 
 
 if __name__ == "__main__":
