@@ -35,6 +35,7 @@ import sys
 import time
 import urllib.parse
 from collections.abc import Callable
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
@@ -42,8 +43,8 @@ from typing import Any, TypeVar
 import rerun as rr
 import rerun.blueprint as rrb
 
-from common.bus import Bus, BusConfig, Inbox, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import add_log_level, refuse, run_in_background, start_logging
+from common.bus import Bus, Inbox, add_bus_arguments
+from common.cli import add_log_level, run_in_background
 from common.errors import ClipFixError, ConfigError, MessageError
 from common.keys import Keys
 from common.messages import (
@@ -57,13 +58,15 @@ from common.messages import (
     decode,
     max_payload_bytes,
 )
+from common.node import Exit, Node, Running, Setup, add_cell_argument, run_node
 from common.throttle import ThrottledLog
+from common.vocabulary import Role
 from services.core.view import DETECTORS, TIMELINE, Logged, Series, ViewModel
 from sim.scene import Scene, load_scene
 
 logger = logging.getLogger("clipfix.view")
 
-ROLE = "view"
+ROLE = Role.VIEW
 APPLICATION_ID = "clipfix"
 FRAME_HZ = 30.0  # the loop, and so the 3D scene [Hz, wall]
 # Of the 1 kHz indicators, one in this many is drawn: 200 Hz of sim time, finer than a
@@ -351,7 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="\n\n".join(__doc__.split("\n\n")[1:]),
     )
-    p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
+    add_cell_argument(p)
     p.add_argument(
         "--scene", help="the cell's scene TOML file, for its board and clips (default: the built-in one)"
     )
@@ -374,54 +377,80 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    start_logging(args.log_level)
-    try:
-        keys = Keys(args.cell)
-        scene: Scene = load_scene(args.scene)
-        bus_config = BusConfig.from_args(args)
-        save = Path(args.save) if args.save else None
-        if save is not None and not save.parent.is_dir():
-            raise ConfigError("save", args.save, "must be a file in an existing folder")
-        for name in ("grpc_port", "web_port"):
-            if not 1 <= getattr(args, name) <= 65535:
-                raise ConfigError(name.replace("_", "-"), getattr(args, name), "must be a port in [1, 65535]")
-    except ClipFixError as exc:
-        return refuse("clipfix-view", exc)
+@dataclass
+class _Viewing:
+    """The scene drawn, the file to save to, and the recording stream ``prepare`` opens."""
+
+    scene: Scene
+    save: Path | None
+    rec: rr.RecordingStream | None = None
+
+
+def configure(args: argparse.Namespace, keys: Keys) -> _Viewing:
+    """The scene and the sinks' options from the command line."""
+    scene: Scene = load_scene(args.scene)
+    save = Path(args.save) if args.save else None
+    if save is not None and not save.parent.is_dir():
+        raise ConfigError("save", args.save, "must be a file in an existing folder")
+    for name in ("grpc_port", "web_port"):
+        if not 1 <= getattr(args, name) <= 65535:
+            raise ConfigError(name.replace("_", "-"), getattr(args, name), "must be a port in [1, 65535]")
+    return _Viewing(scene, save)
+
+
+def prepare(setup: Setup[_Viewing], stack: ExitStack) -> None:
+    """Open the viewer's sinks before the bus (none opens: EXIT_NO_VIEWER); they close after it."""
+    args, viewing = setup.args, setup.config
     run_in_background()  # off the 1 kHz path: the sim and the estimator get the core first
-    plan = sink_plan(save, args.serve, has_display())
+    plan = sink_plan(viewing.save, args.serve, has_display())
     if not has_display() and not args.serve:
-        logger.info("no display: %s", "the file alone" if save is not None else "serving the view instead")
+        logger.info(
+            "no display: %s", "the file alone" if viewing.save is not None else "serving the view instead"
+        )
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{args.cell}-{time.time_ns()}")
     try:
         for line in open_sinks(rec, plan, args.grpc_port, args.web_port):
             logger.info("%s", line)
     except ClipFixError as exc:
         logger.error("%s", exc)
-        return EXIT_NO_VIEWER
+        raise Exit(EXIT_NO_VIEWER) from exc
+    viewing.rec = rec
+    stack.callback(close_sinks, rec)
     logger.info(
-        "scene %s, cell %s, bus %s; detectors %s", scene.name, args.cell, bus_config, ", ".join(DETECTORS)
+        "scene %s, cell %s, bus %s; detectors %s",
+        viewing.scene.name,
+        args.cell,
+        setup.bus_config,
+        ", ".join(DETECTORS),
     )
+
+
+def serve(run: Running[_Viewing]) -> int:
+    """Draw a frame at FRAME_HZ until shutdown."""
+    rec = run.config.rec
+    if rec is None:
+        raise RuntimeError("serve() before prepare() opened the recording stream")
     period = 1.0 / FRAME_HZ
-    with Shutdown() as shutdown, ZenohBus(bus_config) as bus:
-        node = ViewNode(bus, keys, ViewModel(scene), rec)
-        bus.declare_alive(keys.alive(ROLE, ROLE))
-        last_status = time.monotonic()
-        try:
-            while not shutdown.wait(period):
-                node.frame()
-                if time.monotonic() - last_status >= STATUS_PERIOD_S:
-                    logger.info("status: %s", node.status())
-                    last_status = time.monotonic()
-            node.frame()  # what came in since the last frame
-        finally:
-            node.close()
-            logger.info("stopped: %s", node.status())
-            if node.events_dropped:
-                logger.warning("%d events, contexts or truth windows were dropped", node.events_dropped)
-    close_sinks(rec)
+    node = ViewNode(run.bus, run.keys, ViewModel(run.config.scene), rec)
+    run.alive()
+    last_status = time.monotonic()
+    try:
+        while not run.shutdown.wait(period):
+            node.frame()
+            if time.monotonic() - last_status >= STATUS_PERIOD_S:
+                logger.info("status: %s", node.status())
+                last_status = time.monotonic()
+        node.frame()  # what came in since the last frame
+    finally:
+        node.close()
+        logger.info("stopped: %s", node.status())
+        if node.events_dropped:
+            logger.warning("%d events, contexts or truth windows were dropped", node.events_dropped)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Node("clipfix-view", ROLE, build_parser(), configure, serve, prepare=prepare), argv)
 
 
 if __name__ == "__main__":
