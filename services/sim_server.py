@@ -27,6 +27,7 @@ import sys
 import threading
 import time
 from collections import deque
+from contextlib import ExitStack
 from dataclasses import dataclass
 
 import msgpack
@@ -35,14 +36,12 @@ import numpy as np
 from common.bus import (
     DEFAULT_ENDPOINT,
     Bus,
-    BusConfig,
     Inbox,
     SenderThreads,
     Shutdown,
-    ZenohBus,
     add_bus_arguments,
 )
-from common.cli import CpuLatencyRequest, add_cpu_latency, add_log_level, freeze_gc, refuse, start_logging
+from common.cli import CpuLatencyRequest, add_cpu_latency, add_log_level, freeze_gc
 from common.errors import ClipFixError, ConfigError
 from common.faults import FaultInjector, FaultRates, add_fault_arguments, fault_rates
 from common.keys import Keys
@@ -58,19 +57,21 @@ from common.messages import (
     SetpointRenewal,
     SimStatus,
 )
+from common.node import Node, Running, Setup, add_cell_argument, run_node
 from common.throttle import ThrottledLog
+from common.vocabulary import Role
 from services.sim_clock import LockstepBarrier, check_parties
 from sim.physics import Cell, ClipContacts
 from sim.reflex import Reflexes
 from sim.robot import Prepared, Rejection
 from sim.runner import ArmSnapshot, CellRunner
 from sim.safety import SafetyLimits, SafetyMonitor, Violation, add_safety_arguments, safety_limits
-from sim.scene import load_scene
+from sim.scene import Scene, load_scene
 
 logger = logging.getLogger("clipfix.sim")
 
-SIM_ROLE = "sim"
-COMMANDER_ROLE = "commander"
+SIM_ROLE = Role.SIM
+COMMANDER_ROLE = Role.COMMANDER
 # A commander whose liveliness token has not been seen this long after its
 # first accepted command is treated as gone [s].
 COMMANDER_GRACE_S = 0.5
@@ -866,7 +867,7 @@ def check_clock(clock: str, followers: tuple[str, ...] = (), estimator: bool = T
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="clipfix-sim", description=__doc__.split("\n\n")[0])
     p.add_argument("--scene", help="scene TOML file (default: the built-in Table III board)")
-    p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
+    add_cell_argument(p)
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default: 0)")
     p.add_argument(
         "--robot-seed",
@@ -959,78 +960,99 @@ def run_on_cpu(cpu: int) -> None:
     logger.info("running on CPU %d", cpu)
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    start_logging(args.log_level)
-    try:
-        scene = load_scene(args.scene)
-        if args.start_fixture is not None:
-            scene = scene.at_fixture(args.start_fixture)
-        keys = Keys(args.cell)
-        config = BusConfig.from_args(args)
-        truth_hz = 0.0 if args.no_truth else args.truth_hz
-        for name, hz in (("truth_hz", truth_hz), ("shape_hz", args.shape_hz)):
-            every_ticks(name, hz, scene.control_period_s)  # refuse a bad rate before starting
-        cpus = os.cpu_count() or 1
-        if args.cpu is not None and not 0 <= args.cpu < cpus:
-            raise ConfigError("cpu", args.cpu, f"must be a CPU of this machine, 0 to {cpus - 1}")
-        cpu_latency = CpuLatencyRequest(args.cpu_latency_us)
-        followers = tuple(args.follow)
-        check_clock(args.clock, followers, not args.no_estimator)
-        limits = safety_limits(args)
-        faults = fault_rates(args)
-    except ClipFixError as exc:
-        return refuse("clipfix-sim", exc)
-    logger.info("scene %s: %s", scene.name, scene)
+@dataclass
+class _SimSetup:
+    """What the command line resolves to, and the cell ``prepare`` builds before the bus."""
+
+    scene: Scene
+    truth_hz: float
+    cpu_latency: CpuLatencyRequest
+    followers: tuple[str, ...]
+    limits: SafetyLimits
+    faults: FaultRates
+    runner: CellRunner | None = None
+
+
+def configure(args: argparse.Namespace, keys: Keys) -> _SimSetup:
+    """Scene, rates, CPU, clock, safety limits and faults from the command line; refuses bad ones."""
+    scene = load_scene(args.scene)
+    if args.start_fixture is not None:
+        scene = scene.at_fixture(args.start_fixture)
+    truth_hz = 0.0 if args.no_truth else args.truth_hz
+    for name, hz in (("truth_hz", truth_hz), ("shape_hz", args.shape_hz)):
+        every_ticks(name, hz, scene.control_period_s)  # refuse a bad rate before starting
+    cpus = os.cpu_count() or 1
+    if args.cpu is not None and not 0 <= args.cpu < cpus:
+        raise ConfigError("cpu", args.cpu, f"must be a CPU of this machine, 0 to {cpus - 1}")
+    cpu_latency = CpuLatencyRequest(args.cpu_latency_us)
+    followers = tuple(args.follow)
+    check_clock(args.clock, followers, not args.no_estimator)
+    return _SimSetup(scene, truth_hz, cpu_latency, followers, safety_limits(args), fault_rates(args))
+
+
+def prepare(setup: Setup[_SimSetup], stack: ExitStack) -> None:
+    """Log the setup, take the CPU and build the cell, all before the bus's threads start."""
+    args, sim = setup.args, setup.config
+    logger.info("scene %s: %s", sim.scene.name, sim.scene)
     robot_seed = args.seed if args.robot_seed is None else args.robot_seed
-    if faults.active:
-        logger.warning("fault injection on the arm states: %s", faults)
+    if sim.faults.active:
+        logger.warning("fault injection on the arm states: %s", sim.faults)
     logger.info("seeds: sensor noise %d, robots' fixed errors %d", args.seed, robot_seed)
     logger.info(
         "bus %s, cell %s, clock %s%s, truth %g Hz, shape %g Hz",
-        config,
+        setup.bus_config,
         args.cell,
         args.clock,
-        "".join(f" --follow {f}" for f in followers) + (" --no-estimator" if args.no_estimator else ""),
-        truth_hz,
+        "".join(f" --follow {f}" for f in sim.followers) + (" --no-estimator" if args.no_estimator else ""),
+        sim.truth_hz,
         args.shape_hz,
     )
     if args.cpu is not None:
         run_on_cpu(args.cpu)  # before the bus: its threads start here and stay on it
-    cell = Cell(scene, seed=args.seed, robot_seed=robot_seed)
-    runner = CellRunner(cell)
-    with Shutdown() as shutdown, cpu_latency, ZenohBus(config) as bus:
-        server = SimServer(
-            runner,
-            bus,
-            keys,
-            realtime=args.clock == "realtime",
-            lockstep=args.clock == "lockstep",
-            followers=followers,
-            estimator=not args.no_estimator,
-            truth_hz=truth_hz,
-            rt_priority=args.rt_priority,
-            shape_hz=args.shape_hz,
-            pacing=args.pacing,
-            limits=limits,
-            faults=faults,
-        )
-        bus.declare_alive(keys.alive(SIM_ROLE, "sim"))
-        try:
-            st = server.run(shutdown, args.duration_s)
-        finally:
-            server.close()
-        logger.info(
-            "stopped after %d ticks, %.3f s simulated, rtf %.2f, %d late ticks",
-            st.ticks,
-            st.sim_time_s,
-            st.real_time_factor,
-            st.late_ticks,
-        )
-        logger.info("safety peaks: %s", ", ".join(f"{k} {v:.3f}" for k, v in server.safety.peaks().items()))
-        if counts := server._counts():
-            logger.info("lost on purpose or to floods:%s", counts)
+    sim.runner = CellRunner(Cell(sim.scene, seed=args.seed, robot_seed=robot_seed))
+    stack.enter_context(sim.cpu_latency)
+
+
+def serve(run: Running[_SimSetup]) -> int:
+    """Step the cell until shutdown (or --duration-s), then log what it did."""
+    args, sim = run.args, run.config
+    if sim.runner is None:
+        raise RuntimeError("serve() before prepare() built the cell")
+    server = SimServer(
+        sim.runner,
+        run.bus,
+        run.keys,
+        realtime=args.clock == "realtime",
+        lockstep=args.clock == "lockstep",
+        followers=sim.followers,
+        estimator=not args.no_estimator,
+        truth_hz=sim.truth_hz,
+        rt_priority=args.rt_priority,
+        shape_hz=args.shape_hz,
+        pacing=args.pacing,
+        limits=sim.limits,
+        faults=sim.faults,
+    )
+    run.alive()
+    try:
+        st = server.run(run.shutdown, args.duration_s)
+    finally:
+        server.close()
+    logger.info(
+        "stopped after %d ticks, %.3f s simulated, rtf %.2f, %d late ticks",
+        st.ticks,
+        st.sim_time_s,
+        st.real_time_factor,
+        st.late_ticks,
+    )
+    logger.info("safety peaks: %s", ", ".join(f"{k} {v:.3f}" for k, v in server.safety.peaks().items()))
+    if counts := server._counts():
+        logger.info("lost on purpose or to floods:%s", counts)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Node("clipfix-sim", SIM_ROLE, build_parser(), configure, serve, prepare=prepare), argv)
 
 
 if __name__ == "__main__":
