@@ -25,27 +25,30 @@ import secrets
 import sys
 import threading
 import time
+from contextlib import ExitStack
+from dataclasses import dataclass
 from typing import Any
 
 import msgpack
 import numpy as np
 
-from common.bus import Bus, BusConfig, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import add_log_level, refuse, start_logging
+from common.bus import Bus, Shutdown, add_bus_arguments
+from common.cli import add_log_level
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import DETECTORS, ContactEvent, GripperCommand, MPCommand, SetpointRenewal, SimStatus
-from common.primitives import ARMS
+from common.node import Exit, Node, Running, Setup, add_cell_argument, run_node
 from common.throttle import ThrottledLog
-from services.bridge_core import BridgeCore, Reference, RobotSample, Status, parse_base_pose
+from common.vocabulary import ARMS, Role
+from services.bridge_core import BasePose, BridgeCore, Reference, RobotSample, Status, parse_base_pose
 from sim.impedance import NULLSPACE_STIFFNESS
 from sim.robot import HOLD_ROT_STIFFNESS_NM_RAD, HOLD_STIFFNESS_N_M
-from sim.safety import add_safety_arguments, safety_limits
+from sim.safety import SafetyLimits, add_safety_arguments, safety_limits
 
 logger = logging.getLogger("clipfix.arm")
 
-ROLE = "sim"  # the robot side of the split, whichever arm it drives: commanders wait for it
-COMMANDER_ROLE = "commander"
+ROLE = Role.SIM  # the robot side of the split, whichever arm it drives: commanders wait for it
+COMMANDER_ROLE = Role.COMMANDER
 # The robot could not be reached, refused the connection, or stopped the motion (a
 # reflex, a lost connection): the arm is held by the robot itself, the bridge exits.
 EXIT_ROBOT = 3
@@ -71,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="clipfix-arm", description=__doc__.split("\n\n")[0])
     p.add_argument("--robot", required=True, help="the robot's FCI address (host name or IP)")
     p.add_argument("--arm", required=True, choices=ARMS, help="which arm of the cell this robot is")
-    p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
+    add_cell_argument(p)
     p.add_argument(
         "--base-pose",
         default="0,0,0",
@@ -421,35 +424,46 @@ class ArmBridge:
             self.gripper.close()
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    start_logging(args.log_level)
-    try:
-        limits = safety_limits(args)
-        base = parse_base_pose(args.base_pose)
-        keys = Keys(args.cell)
-        config = BusConfig.from_args(args)
-        if not args.robot.strip():
-            raise ConfigError("robot", args.robot, "must be the robot's FCI host name or address")
-        if not 0.0 < args.grasp_width_mm <= 80.0:  # also refuses NaN
-            raise ConfigError("grasp-width-mm", args.grasp_width_mm, "must be within (0, 80] mm")
-        if not 0.0 < args.grasp_force_n <= 70.0:
-            raise ConfigError("grasp-force-n", args.grasp_force_n, "must be within (0, 70] N")
-    except ClipFixError as exc:
-        return refuse("clipfix-arm", exc)
+@dataclass
+class _ArmSetup:
+    """The bridge's limits and base, and the robot ``prepare`` takes control of."""
+
+    limits: SafetyLimits
+    base: BasePose
+    franky: Any = None  # the franky module, imported in prepare
+    robot: Any = None
+    gripper: Any = None  # None: no gripper (--no-gripper, or none answered)
+
+
+def configure(args: argparse.Namespace, keys: Keys) -> _ArmSetup:
+    """Safety limits, base pose and grasp from the command line; refuses bad ones."""
+    limits = safety_limits(args)
+    base = parse_base_pose(args.base_pose)
+    if not args.robot.strip():
+        raise ConfigError("robot", args.robot, "must be the robot's FCI host name or address")
+    if not 0.0 < args.grasp_width_mm <= 80.0:  # also refuses NaN
+        raise ConfigError("grasp-width-mm", args.grasp_width_mm, "must be within (0, 80] mm")
+    if not 0.0 < args.grasp_force_n <= 70.0:
+        raise ConfigError("grasp-force-n", args.grasp_force_n, "must be within (0, 70] N")
+    return _ArmSetup(limits, base)
+
+
+def prepare(setup: Setup[_ArmSetup], stack: ExitStack) -> None:
+    """Take control of the robot (and its gripper) before the bus; a robot that refuses: EXIT_ROBOT."""
+    args, arm = setup.args, setup.config
     try:
         import franky
     except ImportError as exc:
         print(f"clipfix-arm: franky is not installed ({exc}); pip install 'clipfix[robot]'", file=sys.stderr)
-        return EXIT_ROBOT
+        raise Exit(EXIT_ROBOT) from exc
     logger.info(
         "arm %s on robot %s, base %s, cell %s, bus %s, %s",
         args.arm,
         args.robot,
-        base,
+        arm.base,
         args.cell,
-        config,
-        limits,
+        setup.bus_config,
+        arm.limits,
     )
     rt = franky.RealtimeConfig.Enforce if args.realtime == "enforce" else franky.RealtimeConfig.Ignore
     try:
@@ -460,11 +474,11 @@ def main(argv: list[str] | None = None) -> int:
             f"clipfix-arm: cannot take control of the robot at {args.robot}: {type(exc).__name__}: {exc}",
             file=sys.stderr,
         )
-        return EXIT_ROBOT
-    gripper = None
+        raise Exit(EXIT_ROBOT) from exc
+    arm.franky, arm.robot = franky, robot
     if not args.no_gripper:
         try:
-            gripper = franky.Gripper(args.robot)
+            arm.gripper = franky.Gripper(args.robot)
         except franky.Exception as exc:
             logger.warning(
                 "no gripper at %s (%s: %s); gripper commands will be refused",
@@ -472,21 +486,34 @@ def main(argv: list[str] | None = None) -> int:
                 type(exc).__name__,
                 exc,
             )
+
+
+def serve(run: Running[_ArmSetup]) -> int:
+    """Bridge the robot and the bus until shutdown or a robot error; returns the bridge's exit status."""
+    args, arm = run.args, run.config
     epoch = secrets.randbelow(2**63 - 1) + 1
-    with Shutdown() as shutdown, ZenohBus(config) as bus:
-        core = BridgeCore(args.arm, limits, base, epoch)
-        bridge = ArmBridge(
-            franky, robot, core, bus, keys, gripper, args.grasp_width_mm * 1e-3, args.grasp_force_n
-        )
-        bus.declare_alive(keys.alive(ROLE, f"arm-{args.arm}"))
-        try:
-            code = bridge.run(shutdown)
-        finally:
-            bridge.close()
-        logger.info(
-            "safety peaks: %s", ", ".join(f"{k} {v:.3f}" for k, v in bridge.core.safety.peaks().items())
-        )
+    core = BridgeCore(args.arm, arm.limits, arm.base, epoch)
+    bridge = ArmBridge(
+        arm.franky,
+        arm.robot,
+        core,
+        run.bus,
+        run.keys,
+        arm.gripper,
+        args.grasp_width_mm * 1e-3,
+        args.grasp_force_n,
+    )
+    run.alive(f"arm-{args.arm}")
+    try:
+        code = bridge.run(run.shutdown)
+    finally:
+        bridge.close()
+    logger.info("safety peaks: %s", ", ".join(f"{k} {v:.3f}" for k, v in bridge.core.safety.peaks().items()))
     return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Node("clipfix-arm", ROLE, build_parser(), configure, serve, prepare=prepare), argv)
 
 
 if __name__ == "__main__":
