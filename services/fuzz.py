@@ -66,6 +66,7 @@ from common.messages import (
     SupervisorStatus,
     encode,
 )
+from common.node import add_cell_argument
 from common.primitives import ARMS
 
 logger = logging.getLogger("clipfix.fuzz")
@@ -410,7 +411,7 @@ class _RawPublisher:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="clipfix-fuzz", description=__doc__.split("\n\n")[0])
-    p.add_argument("--cell", default="cell0", help="cell namespace on the bus (default: cell0)")
+    add_cell_argument(p)
     p.add_argument("--count", type=int, default=COUNT, help=f"payloads to send (default {COUNT})")
     p.add_argument(
         "--rate-hz", type=float, default=RATE_HZ, help=f"payloads a second, 0: unpaced (default {RATE_HZ:g})"

@@ -31,6 +31,7 @@ from common.bus import DEFAULT_ENDPOINT, BusConfig, Shutdown
 from common.cli import add_log_level, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
+from common.node import add_cell_argument
 from services.processes import python_module
 
 logger = logging.getLogger("clipfix.router")
@@ -89,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
             help=f"endpoint to listen on, repeatable (default: {DEFAULT_ENDPOINT}; "
             "tcp/0.0.0.0:PORT for every interface, e.g. in a container)",
         )
-        q.add_argument("--cell", default="cell0", help="the cell whose keys it serves (default: cell0)")
+        add_cell_argument(q, help="the cell whose keys it serves")
         q.add_argument(
             "--users",
             required=True,
