@@ -46,6 +46,7 @@ from common.bus import Credentials
 from common.clock import CLOCK_TOKEN_ROLE
 from common.errors import ConfigError
 from common.keys import Keys
+from common.vocabulary import Role
 
 USERS_FILE = "users"  # the router's user:password dictionary, in its own folder
 CREDENTIALS_FILE = "credentials.json"  # a process's user/password, in its identity's folder
@@ -106,12 +107,12 @@ def grants(keys: Keys) -> dict[Identity, Grants]:
     return {
         Identity.SIM: Grants(
             put=(keys.arm_state_all(), keys.sim_all()),
-            tokens=(keys.alive_role("sim"),),
+            tokens=(keys.alive_role(Role.SIM),),
             queries=(status_query,),
         ),
         Identity.ESTIMATOR: Grants(
             put=(keys.estimator_all(),),
-            tokens=(keys.alive_role("estimator"),),
+            tokens=(keys.alive_role(Role.ESTIMATOR),),
             queries=(status_query,),
         ),
         Identity.SUPERVISOR: Grants(
@@ -123,16 +124,16 @@ def grants(keys: Keys) -> dict[Identity, Grants]:
                 keys.supervisor_status(),
                 keys.clock_ack("supervisor"),
             ),
-            tokens=(keys.alive_role("commander"), keys.alive(CLOCK_TOKEN_ROLE, "supervisor")),
+            tokens=(keys.alive_role(Role.COMMANDER), keys.alive(CLOCK_TOKEN_ROLE, Role.SUPERVISOR)),
             queries=(keys.supervisor_query_all(),),
             queryables=(keys.supervisor_query_all(),),
         ),
         Identity.VISION: Grants(
             put=(keys.vision_shape(), keys.clock_ack("vision")),
-            tokens=(keys.alive_role("vision"), keys.alive(CLOCK_TOKEN_ROLE, "vision")),
+            tokens=(keys.alive_role(Role.VISION), keys.alive(CLOCK_TOKEN_ROLE, Role.VISION)),
             queries=(status_query,),
         ),
-        Identity.RECORDER: Grants(tokens=(keys.alive_role("recorder"),), queries=(status_query,)),
+        Identity.RECORDER: Grants(tokens=(keys.alive_role(Role.RECORDER),), queries=(status_query,)),
         Identity.VIEW: Grants(queries=(status_query,)),
     }
 

@@ -36,9 +36,10 @@ from common.bus import Bus
 from common.errors import ConfigError
 from common.keys import Keys
 from common.messages import CLOCK_ROLES, ClockAck
+from common.vocabulary import Role
 
 # The liveliness role of every follower's clock token: alive/clock/<role>.
-CLOCK_TOKEN_ROLE = "clock"
+CLOCK_TOKEN_ROLE = Role.CLOCK
 
 
 class ClockFollower:

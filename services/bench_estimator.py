@@ -13,6 +13,7 @@ from common.bus import BusConfig, ZenohBus
 from common.keys import Keys
 from common.messages import ArmState, Indicators
 from common.profiles import profile_fraction
+from common.vocabulary import Role
 from services.core.estimator import Bartlett, ContactEstimator, EstimatorConfig, Phase
 from services.processes import free_port, keep_cpu_for_the_sim, python_module, sim_cpu_args, spawn
 from services.ticks import TickAssembler
@@ -162,7 +163,9 @@ def bench_bus_latency(seconds: float, sim_cpu: int | None = None) -> dict[str, A
     lat: list[int] = []
     try:
         with ZenohBus(BusConfig(connect=(endpoint,))) as bus:
-            ok = bus.wait_alive([keys.alive("sim", "sim"), keys.alive("estimator", "estimator")], 60.0)
+            ok = bus.wait_alive(
+                [keys.alive(Role.SIM, Role.SIM), keys.alive(Role.ESTIMATOR, Role.ESTIMATOR)], 60.0
+            )
             if not ok:
                 raise RuntimeError("sim or estimator did not come up")
 

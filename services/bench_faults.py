@@ -62,7 +62,7 @@ from common.messages import (
 from common.record import RecordReader
 from common.renewal import RENEW_EVERY_S, Renewer
 from common.setpoints import mp_command
-from common.vocabulary import ARMS
+from common.vocabulary import ARMS, Role
 from services.processes import Child, free_port, python_module, sim_cpu_args, spawn
 from services.recorder import SYNC_PERIOD_S
 from sim.safety import SafetyLimits
@@ -264,7 +264,7 @@ def fault_cell(*names: str) -> Iterator[FaultCell]:
     bus = ZenohBus(BusConfig(connect=(endpoint,)))
     try:
         children["sim"] = spawn("sim", argv["sim"], echo=None)
-        if not bus.wait_alive(keys.alive("sim", "sim"), START_TIMEOUT_S):
+        if not bus.wait_alive(keys.alive(Role.SIM, Role.SIM), START_TIMEOUT_S):
             raise RuntimeError("the sim never came up:\n" + "\n".join(children["sim"].lines[-20:]))
         seen = Observer(bus, keys)
         for name in names:
@@ -467,7 +467,7 @@ def force_limit() -> FaultResult:
     limit_ms = LIMITS.sustain_s * 1e3
     with fault_cell() as cell:
         seen, bus, keys = cell.seen, cell.bus, cell.keys
-        bus.declare_alive(keys.alive("commander", "faults"))
+        bus.declare_alive(keys.alive(Role.COMMANDER, "faults"))
         renewer = Renewer(bus, keys, "faults", ARMS).start()
         try:
             # The arms settle into their start pose in the first second.
@@ -600,7 +600,7 @@ def recorder_kill() -> FaultResult:
         )
         recorder = spawn("recorder", argv, echo=None)
         try:
-            if not cell.bus.wait_alive(cell.keys.alive("recorder", "recorder"), START_TIMEOUT_S):
+            if not cell.bus.wait_alive(cell.keys.alive(Role.RECORDER, Role.RECORDER), START_TIMEOUT_S):
                 raise RuntimeError("the recorder never came up:\n" + "\n".join(recorder.lines[-20:]))
             _wait_sim(cell.seen, 3.0, "3 s of the cell")
             kill_ns = time.monotonic_ns()  # the clock the recorder stamps recv_ns with

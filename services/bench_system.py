@@ -75,7 +75,7 @@ from common.access import Identity, write_credentials
 from common.bus import BusConfig, Credentials, Inbox, ZenohBus
 from common.keys import Keys
 from common.messages import SCHEMA_VERSION, ArmState, ContactEvent, MPContext, SimStatus
-from common.vocabulary import ARMS
+from common.vocabulary import ARMS, Role
 from services.launch import VIEW_STOP_TIMEOUT_S
 from services.processes import (
     Child,
@@ -465,12 +465,12 @@ def _run_once(
                 mode="client", connect=(endpoint,), credentials=Credentials.read(creds.file(Identity.VIEW))
             )
         )
-        up = [keys.alive("sim", "sim"), keys.alive("estimator", "estimator")]
+        up = [keys.alive(Role.SIM, Role.SIM), keys.alive(Role.ESTIMATOR, Role.ESTIMATOR)]
         if view_file is not None:
             view = python_module("services.view", *bus_args(Identity.VIEW), *common, "--save", str(view_file))
             children.append(spawn("view", view, echo=None))
             if creds is None:  # the view reads only: under access control it declares no token
-                up.append(keys.alive("view", "view"))
+                up.append(keys.alive(Role.VIEW, Role.VIEW))
         with ZenohBus(config) as bus:
             if not bus.wait_alive(up, START_TIMEOUT_S):
                 raise RuntimeError("the sim, the estimator or the view did not come up:\n" + _tail(children))

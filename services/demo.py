@@ -34,6 +34,7 @@ from common.keys import Keys
 from common.messages import ArmState, ClipTruth, ContactEvent, MPContext, SimStatus
 from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
 from common.renewal import Renewer
+from common.vocabulary import Role
 from services.processes import Child, free_port, python_module, spawn
 from sim.scene import load_scene
 
@@ -181,7 +182,7 @@ def run_demo(
     bus.subscribe(keys.estimator_events(), obs.on_event, expect=ContactEvent)
     pubs = {a: bus.publisher(keys.arm_command(a), drop=False) for a in ("left", "right")}
     ctx = bus.publisher(keys.supervisor_context(), drop=False)
-    bus.declare_alive(keys.alive("commander", COMMANDER))
+    bus.declare_alive(keys.alive(Role.COMMANDER, COMMANDER))
     # Renewed on wall time from a thread: this script's waits are not a planning loop.
     Renewer(bus, keys, COMMANDER, ("left", "right")).start()
     wait_sim_time(obs, 0.05)
@@ -336,9 +337,9 @@ def main(argv: list[str] | None = None) -> int:
     out: list[str] = []
     try:
         with ZenohBus(BusConfig(connect=connect)) as bus:
-            needed = [keys.alive("sim", "sim")]
+            needed = [keys.alive(Role.SIM, Role.SIM)]
             if not args.no_estimation:
-                needed.append(keys.alive("estimator", "estimator"))
+                needed.append(keys.alive(Role.ESTIMATOR, Role.ESTIMATOR))
             if not bus.wait_alive(needed, SIM_START_TIMEOUT_S):
                 print("clipfix-demo: the simulator or the estimator did not come up", file=sys.stderr)
                 return 1
