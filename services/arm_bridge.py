@@ -38,8 +38,9 @@ from common.errors import ClipFixError, ConfigError
 from common.keys import Keys
 from common.messages import DETECTORS, ContactEvent, GripperCommand, MPCommand, SetpointRenewal, SimStatus
 from common.node import Exit, Node, Running, Setup, add_cell_argument, run_node
+from common.primitives import ARMS
 from common.throttle import ThrottledLog
-from common.vocabulary import ARMS, Role
+from common.vocabulary import Role
 from services.bridge_core import BasePose, BridgeCore, Reference, RobotSample, Status, parse_base_pose
 from sim.impedance import NULLSPACE_STIFFNESS
 from sim.robot import HOLD_ROT_STIFFNESS_NM_RAD, HOLD_STIFFNESS_N_M
