@@ -23,8 +23,6 @@ logger = logging.getLogger(__name__)
 
 _UNTIL_POLL_S = 0.05  # how often wait_alive asks its until() [s]
 
-# into the typed API above, with one copy of the decode/error/callback policy.
-
 
 class _RawPublisher(Protocol):
     @property

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import os
 import re
 from collections.abc import Iterable
@@ -14,8 +13,6 @@ from typing import Any, Literal
 import zenoh
 
 from common.errors import ConfigError
-
-logger = logging.getLogger(__name__)
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"  # listen here by default: never on all interfaces

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import collections
-import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -14,8 +13,6 @@ import zenoh
 from common.bus.api import OnError
 from common.bus.base import _Answer, _BusBase, _RawInbox, _RawPublisher, _Reply
 from common.errors import ClipFixError
-
-logger = logging.getLogger(__name__)
 
 # the in-memory FIFO inbox blocks a publisher like zenoh's FifoChannel, but a test
 # whose only consumer is the publishing thread would hang: fail loudly instead
