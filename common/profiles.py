@@ -5,7 +5,10 @@ from __future__ import annotations
 import math
 from typing import Final
 
-PROFILES: Final = ("constant", "linear", "log", "exp")
+from common.vocabulary import Profile
+
+# As plain strings: the rejections that quote them travel in SimStatus messages.
+PROFILES: Final = tuple(p.value for p in Profile)
 
 # Shape constants: every pattern is normalised so that f(0) = 0, f(T) = F and
 # df/dt > 0 on [0, T] (the paper's insertion prerequisite).

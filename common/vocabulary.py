@@ -60,6 +60,15 @@ class TickPhase(StrEnum):
     INSERTION = "insertion"
 
 
+class Profile(StrEnum):
+    """The insertion MP's feed-forward force profiles f(t) (``MPCommand.profile``, ``common.profiles``)."""
+
+    CONSTANT = "constant"
+    LINEAR = "linear"
+    LOG = "log"
+    EXP = "exp"
+
+
 class Detector(StrEnum):
     """The contact-change detectors, compared on the same ticks."""
 

@@ -6,8 +6,7 @@ import numpy as np
 
 from common.messages.fields import BoolArray, FloatArray, array, bool_array, scalar
 from common.messages.schema import Message, message
-from common.profiles import PROFILES  # MPCommand.profile
-from common.vocabulary import DETECTORS, Detector, Role, StatusLevel, TickPhase
+from common.vocabulary import DETECTORS, Detector, Profile, Role, StatusLevel, TickPhase
 
 STATUS_LEVELS: tuple[StatusLevel, ...] = tuple(StatusLevel)  # SimStatus.level
 
@@ -85,7 +84,7 @@ class MPCommand(Message):
     damping_ratio: float  # critical-damping ratio of the impedance [-]
     velocity_m_s: FloatArray = array(3)  # set-point velocity, object frame; target += v*dt [m/s]
     force_n: FloatArray = array(3)  # constant feed-forward force, object frame [N]
-    profile: str = scalar(choices=PROFILES)  # time profile of the extra force along profile_axis
+    profile: str = scalar(choices=tuple(Profile))  # time profile of the extra force along profile_axis
     profile_axis: int = scalar(bounds=(0, 2))  # object axis the profile acts on (0=x, 1=y, 2=z)
     profile_f_max_n: float  # profile force reached after profile_t_rise_s [N]
     profile_t_rise_s: float  # rise time of the profile [s]
