@@ -19,10 +19,9 @@ from common.frames import quat_to_mat
 from common.messages import MPCommand
 from common.profiles import PROFILES
 from common.setpoints import mp_command
-from common.vocabulary import ARMS as _ARMS
+from common.vocabulary import ARM_NAMES
 
-# The arms as plain str: the names the callers index their per-arm tables and choices by.
-ARMS: Final[tuple[str, ...]] = tuple(str(a) for a in _ARMS)
+ARMS: Final = ARM_NAMES  # plain str: the names callers index their per-arm tables and choices by
 # Stiffness of the held axes [N/m]: x keeps the segment taut, z the height.
 K_X_N_M: Final = 3000.0
 K_Z_N_M: Final = 2000.0

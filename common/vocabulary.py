@@ -20,6 +20,8 @@ class Arm(StrEnum):
 
 
 ARMS: tuple[Arm, ...] = tuple(Arm)
+# The same names as plain str, for tables, reports and command lines that show a repr.
+ARM_NAMES: tuple[str, ...] = tuple(a.value for a in Arm)
 
 
 class Role(StrEnum):
@@ -79,6 +81,7 @@ class Detector(StrEnum):
 
 
 DETECTORS: tuple[Detector, ...] = tuple(Detector)
+DETECTOR_NAMES: tuple[str, ...] = tuple(d.value for d in Detector)  # as plain str, like ARM_NAMES
 
 
 class Outcome(StrEnum):

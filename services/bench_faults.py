@@ -62,7 +62,8 @@ from common.messages import (
 from common.record import RecordReader
 from common.renewal import RENEW_EVERY_S, Renewer
 from common.setpoints import mp_command
-from common.vocabulary import ARMS, Role
+from common.vocabulary import ARM_NAMES as ARMS
+from common.vocabulary import Role
 from services.processes import Child, free_port, python_module, sim_cpu_args, spawn
 from services.recorder import SYNC_PERIOD_S
 from sim.safety import SafetyLimits

@@ -75,7 +75,8 @@ from common.access import Identity, write_credentials
 from common.bus import BusConfig, Credentials, Inbox, ZenohBus
 from common.keys import Keys
 from common.messages import SCHEMA_VERSION, ArmState, ContactEvent, MPContext, SimStatus
-from common.vocabulary import ARMS, Role
+from common.vocabulary import ARM_NAMES as ARMS
+from common.vocabulary import Role
 from services.launch import VIEW_STOP_TIMEOUT_S
 from services.processes import (
     Child,

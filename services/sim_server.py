@@ -893,7 +893,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--follow",
         action="append",
         default=[],
-        choices=[str(r) for r in CLOCK_ROLES],
+        choices=CLOCK_ROLES,
         metavar="ROLE",
         help="lock-step: also wait for this follower's ClockAck after each tick (vision: after "
         f"each tick with a true shape), repeatable; one of {', '.join(CLOCK_ROLES)}",

@@ -38,7 +38,7 @@ from common.errors import ConfigError
 from common.frames import along, insertion_axis
 from common.messages import ArmState, MPContext
 from common.streams import JUMP_TICKS, REWIND_TICKS, StreamGate, Verdict
-from common.vocabulary import ARMS
+from common.vocabulary import ARM_NAMES as ARMS
 from services.core.estimator import Phase
 
 CONTEXTS_KEPT = 256

@@ -6,9 +6,12 @@ import numpy as np
 
 from common.messages.fields import BoolArray, FloatArray, array, bool_array, scalar
 from common.messages.schema import Message, message
-from common.vocabulary import DETECTORS, Detector, Profile, Role, StatusLevel, TickPhase
+from common.vocabulary import DETECTOR_NAMES, Detector, Profile, Role, StatusLevel, TickPhase
 
-STATUS_LEVELS: tuple[StatusLevel, ...] = tuple(StatusLevel)  # SimStatus.level
+# The vocabulary's words as the plain strings the wire carries, so that a table, a
+# report or a message quoting these tuples reads as it always has.
+DETECTORS: tuple[str, ...] = DETECTOR_NAMES
+STATUS_LEVELS: tuple[str, ...] = tuple(s.value for s in StatusLevel)  # SimStatus.level
 
 # Physical plausibility of a quantity (``array(limit=...)``, ``scalar(bounds=...)``):
 # orders of magnitude beyond anything a Franka or the cell produces (joints within
@@ -57,7 +60,7 @@ class ArmState(Message):
 
 # The one the clip-fixing skill acts on (CEI establishment + CCI detachment): the
 # supervisor reads it, the sim's reflexes wait on it, the estimator logs it.
-SKILL_DETECTOR = Detector.CCI
+SKILL_DETECTOR: str = Detector.CCI.value
 
 
 @message("mp_command")
@@ -182,7 +185,7 @@ class SimStatus(Message):
     wall_ns: int  # time.monotonic_ns() when it happened, e.g. when a reflex was applied [ns]
 
 
-MP_PHASES: tuple[TickPhase, ...] = tuple(TickPhase)  # Indicators.phase
+MP_PHASES: tuple[str, ...] = tuple(p.value for p in TickPhase)  # Indicators.phase
 
 
 @message("mp_context")
@@ -284,8 +287,8 @@ class EstimatorStatus(Message):
 # commander's role is also the ``commander`` field of its commands, which the sim
 # counts against the ack's ``sent``. The vision stub is waited for only at the
 # ticks the sim publishes a true shape at; the others at every tick.
-CLOCK_ROLES = (Role.SUPERVISOR, Role.COMMANDER, Role.VISION)
-VISION_CLOCK_ROLE = Role.VISION
+CLOCK_ROLES: tuple[str, ...] = tuple(r.value for r in (Role.SUPERVISOR, Role.COMMANDER, Role.VISION))
+VISION_CLOCK_ROLE: str = Role.VISION.value
 
 
 @message("clock_ack")

@@ -93,7 +93,7 @@ from enum import IntEnum
 from typing import NamedTuple
 
 from common.errors import ConfigError
-from common.vocabulary import DETECTORS
+from common.vocabulary import DETECTOR_NAMES as DETECTORS
 
 CCI, FC, DFDT, CUSUM = range(4)
 

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import rerun as rr
 
-from common.vocabulary import DETECTORS
+from common.vocabulary import DETECTOR_NAMES as DETECTORS
 from services.core.estimator import EstimatorConfig
 from sim import panda
 from sim.clips import FINGER_THICKNESS_M, FLARE_LENGTH_Y_M, REAR_WALL_THICKNESS_M

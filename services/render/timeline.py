@@ -27,7 +27,7 @@ from common.errors import ConfigError
 from common.keys import Keys
 from common.messages import ArmState, CableShape, ClipTruth, MPContext, decode
 from common.record import Record, RecordReader
-from common.vocabulary import ARMS
+from common.vocabulary import ARM_NAMES as ARMS
 
 M = TypeVar("M", ArmState, CableShape, ClipTruth, MPContext)
 NS_PER_S = 1_000_000_000

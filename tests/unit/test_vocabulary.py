@@ -26,6 +26,13 @@ def test_the_wire_constants_are_the_vocabularys_in_its_order() -> None:
     assert messages.SKILL_DETECTOR == "cci" and ARMS == ("left", "right")
 
 
+def test_the_wire_constants_are_plain_strings_so_what_quotes_them_reads_as_before() -> None:
+    for words in (messages.DETECTORS, messages.MP_PHASES, messages.STATUS_LEVELS, messages.CLOCK_ROLES):
+        assert all(type(w) is str for w in words)
+        assert "<" not in repr(words)
+    assert type(messages.SKILL_DETECTOR) is str and type(messages.VISION_CLOCK_ROLE) is str
+
+
 def test_a_kinds_choices_are_plain_strings_so_its_errors_read_as_before() -> None:
     field = {f.name: f for f in dataclasses.fields(ContactEvent)}["detector"]
     choices = messages.field_choices(field)
