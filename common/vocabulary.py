@@ -20,6 +20,8 @@ class Arm(StrEnum):
 
 
 ARMS: tuple[Arm, ...] = tuple(Arm)
+# The same names as plain str, for tables, reports and command lines that show a repr.
+ARM_NAMES: tuple[str, ...] = tuple(a.value for a in Arm)
 
 
 class Role(StrEnum):
@@ -60,6 +62,15 @@ class TickPhase(StrEnum):
     INSERTION = "insertion"
 
 
+class Profile(StrEnum):
+    """The insertion MP's feed-forward force profiles f(t) (``MPCommand.profile``, ``common.profiles``)."""
+
+    CONSTANT = "constant"
+    LINEAR = "linear"
+    LOG = "log"
+    EXP = "exp"
+
+
 class Detector(StrEnum):
     """The contact-change detectors, compared on the same ticks."""
 
@@ -70,6 +81,7 @@ class Detector(StrEnum):
 
 
 DETECTORS: tuple[Detector, ...] = tuple(Detector)
+DETECTOR_NAMES: tuple[str, ...] = tuple(d.value for d in Detector)  # as plain str, like ARM_NAMES
 
 
 class Outcome(StrEnum):

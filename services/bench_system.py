@@ -75,6 +75,8 @@ from common.access import Identity, write_credentials
 from common.bus import BusConfig, Credentials, Inbox, ZenohBus
 from common.keys import Keys
 from common.messages import SCHEMA_VERSION, ArmState, ContactEvent, MPContext, SimStatus
+from common.vocabulary import ARM_NAMES as ARMS
+from common.vocabulary import Role
 from services.launch import VIEW_STOP_TIMEOUT_S
 from services.processes import (
     Child,
@@ -88,7 +90,6 @@ from services.processes import (
 from services.router import client_args, router_argv
 
 CELL = "bench"
-ARMS = ("left", "right")
 TARGET_REACTION_P99_MS = 2.0
 DEFAULT_FIXTURES = ("P4", "P3")  # P4: nominal, one iteration; P3: blocked first, 2-3 iterations
 MATCH_WINDOW_MS = 100.0  # a switch later than this after an event is not a reaction to it
@@ -465,12 +466,12 @@ def _run_once(
                 mode="client", connect=(endpoint,), credentials=Credentials.read(creds.file(Identity.VIEW))
             )
         )
-        up = [keys.alive("sim", "sim"), keys.alive("estimator", "estimator")]
+        up = [keys.alive(Role.SIM, Role.SIM), keys.alive(Role.ESTIMATOR, Role.ESTIMATOR)]
         if view_file is not None:
             view = python_module("services.view", *bus_args(Identity.VIEW), *common, "--save", str(view_file))
             children.append(spawn("view", view, echo=None))
             if creds is None:  # the view reads only: under access control it declares no token
-                up.append(keys.alive("view", "view"))
+                up.append(keys.alive(Role.VIEW, Role.VIEW))
         with ZenohBus(config) as bus:
             if not bus.wait_alive(up, START_TIMEOUT_S):
                 raise RuntimeError("the sim, the estimator or the view did not come up:\n" + _tail(children))
