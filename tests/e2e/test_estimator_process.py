@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,9 +16,9 @@ from common.messages import ArmState, ClipTruth, ContactEvent, EstimatorStatus, 
 from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
 from common.renewal import Renewer
 from services.core.supervisor import DEFAULT_LIMITS, MP
-from services.processes import python_module, spawn
+from services.processes import Child, python_module, spawn
 from sim.scene import Scene
-from tests.e2e.conftest import wait_for
+from tests.e2e.conftest import Cell, wait_for
 
 pytestmark = pytest.mark.e2e
 
@@ -125,7 +126,9 @@ class Supervisor:
         with self.lock:
             return self.estimator_ns * 1e-9
 
-    def until(self, predicate, sim_s: float, clock=None) -> bool:  # type: ignore[no-untyped-def]
+    def until(
+        self, predicate: Callable[[], object], sim_s: float, clock: Callable[[], float] | None = None
+    ) -> bool:
         """Poll ``predicate`` for ``sim_s`` of sim time on ``clock`` (default: the sim's)."""
         clock = clock or self.sim_time_s
         end = clock() + sim_s
@@ -164,7 +167,7 @@ class Supervisor:
         return self.zeta()
 
 
-def start_estimator(cell) -> object:  # type: ignore[no-untyped-def]
+def start_estimator(cell: Cell) -> Child:
     return spawn(
         "estimator",
         python_module("services.estimator", "--connect", cell.endpoint, "--cell", cell.keys.cell),

@@ -6,18 +6,21 @@ import dataclasses
 import signal
 import threading
 import time
+from collections.abc import Callable
 
 import msgpack
 import numpy as np
 import pytest
 
+from common.bus import ZenohBus
+from common.keys import Keys
 from common.messages import ArmState, ClipTruth, ContactEvent, GripperCommand, SimStatus, encode
 from common.primitives import FixtureFrame, SkillParams, set_points
 from common.setpoints import armed
 from services.demo import run_demo
 from services.processes import python_module, spawn
 from sim.scene import Scene
-from tests.e2e.conftest import wait_for
+from tests.e2e.conftest import Cell, wait_for
 
 pytestmark = pytest.mark.e2e
 
@@ -61,8 +64,14 @@ class Collector:
                     return s
         return None
 
+    def newest(self, arm: str) -> ArmState:
+        """The newest state of ``arm``, which must have been heard (a wait came first)."""
+        s = self.latest(arm)
+        assert s is not None, f"no state of the {arm} arm heard"
+        return s
 
-def listen(bus, keys) -> Collector:  # type: ignore[no-untyped-def]
+
+def listen(bus: ZenohBus, keys: Keys) -> Collector:
     c = Collector()
     bus.subscribe(keys.arm_state_all(), c)
     bus.subscribe(keys.sim_truth(), c)
@@ -70,7 +79,9 @@ def listen(bus, keys) -> Collector:  # type: ignore[no-untyped-def]
     return c
 
 
-def commanded_cell(sim_factory, bus_to):  # type: ignore[no-untyped-def]
+def commanded_cell(
+    sim_factory: Callable[..., Cell], bus_to: Callable[[Cell], ZenohBus]
+) -> tuple[Cell, ZenohBus, Collector]:
     """A free-running sim, a bus to it that listens to it, and this test alive as its commander.
 
     The sim's set-point deadline and estimator watchdog are off: there is no
@@ -150,9 +161,9 @@ def test_an_out_of_limit_command_is_refused_with_a_reason_and_the_last_set_point
     with c.lock:
         rej = next(s for s in c.status if s.code == "command_rejected")
     assert rej.arm == "left" and rej.field == "stiffness_n_m" and "mp_id=6" in rej.message
-    seq_after = c.latest("left").seq  # type: ignore[union-attr]
-    wait_for(lambda: c.latest("left").seq > seq_after + 50, MESSAGE_TIMEOUT_S, "more state")  # type: ignore[union-attr]
-    assert c.latest("left").mp_id == 5  # type: ignore[union-attr]
+    seq_after = c.newest("left").seq
+    wait_for(lambda: c.newest("left").seq > seq_after + 50, MESSAGE_TIMEOUT_S, "more state")
+    assert c.newest("left").mp_id == 5
 
 
 def contact_event(attempt: int, zeta: list[int], detector: str = "cci") -> ContactEvent:
@@ -175,8 +186,8 @@ def test_an_armed_set_point_waits_for_its_event_and_the_sim_switches_by_itself(s
     # Events that name another detector, attempt or sequence fire nothing.
     for e in (contact_event(2, [0, 1], "fc"), contact_event(1, [0, 1]), contact_event(2, [0, 1, 0])):
         events.put(e)
-    seq_after = c.latest("left").seq  # type: ignore[union-attr]
-    wait_for(lambda: c.latest("left").seq > seq_after + 100, MESSAGE_TIMEOUT_S, "more state")  # type: ignore[union-attr]
+    seq_after = c.newest("left").seq
+    wait_for(lambda: c.newest("left").seq > seq_after + 100, MESSAGE_TIMEOUT_S, "more state")
     assert in_force(5) and "reflex" not in c.codes()
     sent = contact_event(2, [0, 1])
     events.put(sent)
@@ -207,9 +218,9 @@ def test_a_set_point_without_trigger_disarms_and_a_bad_armed_one_is_refused_at_o
     pub.put(contact)  # no trigger: applied, and the MP the reflex guarded is over
     wait_for(lambda: (s := c.latest("left")) is not None and s.mp_id == 5, MESSAGE_TIMEOUT_S, "mp 5")
     bus.publisher(cell.keys.estimator_reflex("cci"), drop=False).put(contact_event(1, [0, 1]))
-    seq_after = c.latest("left").seq  # type: ignore[union-attr]
-    wait_for(lambda: c.latest("left").seq > seq_after + 100, MESSAGE_TIMEOUT_S, "more state")  # type: ignore[union-attr]
-    assert c.latest("left").mp_id == 5  # type: ignore[union-attr]
+    seq_after = c.newest("left").seq
+    wait_for(lambda: c.newest("left").seq > seq_after + 100, MESSAGE_TIMEOUT_S, "more state")
+    assert c.newest("left").mp_id == 5
     assert "reflex" not in c.codes()
 
 

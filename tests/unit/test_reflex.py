@@ -85,4 +85,4 @@ def test_a_later_armed_command_replaces_the_earlier_one_and_disarm_drops_it() ->
 
 def test_a_command_without_a_trigger_cannot_be_armed() -> None:
     with pytest.raises(ValueError, match="no trigger"):
-        Reflexes().arm(command(), None)
+        Reflexes[None]().arm(command(), None)

@@ -7,7 +7,7 @@ import math
 import pytest
 
 from common.errors import ConfigError
-from sim.safety import SafetyLimits, SafetyMonitor
+from sim.safety import SafetyLimits, SafetyMonitor, Violation
 
 ARMS = ("left", "right")
 DT = 0.001
@@ -17,7 +17,7 @@ def monitor(**limits: float) -> SafetyMonitor:
     return SafetyMonitor(ARMS, SafetyLimits(**limits), DT)
 
 
-def quiet(m: SafetyMonitor, now_s: float, **kw: object) -> object:
+def quiet(m: SafetyMonitor, now_s: float, **kw: object) -> Violation | None:
     """One tick of the left arm, with everything within the limits unless ``kw`` says otherwise."""
     args: dict[str, object] = dict(
         external_n=5.0, spring_n=5.0, pushing=False, commander="sup", reflex_armed=False

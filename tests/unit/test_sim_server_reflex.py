@@ -5,11 +5,12 @@ the events of the detectors a reflex waits on, and no others."""
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
 
-from common.bus import InMemoryBus, InMemoryNetwork
+from common.bus import InMemoryBus, InMemoryNetwork, Publisher
 from common.keys import Keys
 from common.messages import ContactEvent, SimStatus
 from common.primitives import FixtureFrame, SkillParams, set_points
@@ -23,6 +24,8 @@ SCENE = Scene().at_fixture("P1")
 KEYS = Keys("unit")
 COMMANDER = "unit-test"
 ARMS = ("left", "right")
+# (server, commander bus, its command publishers by arm, frame, skill parameters, status heard)
+ReflexCell = tuple[SimServer, InMemoryBus, dict[str, Publisher], FixtureFrame, SkillParams, list[SimStatus]]
 
 
 def contact_event(attempt: int, zeta: list[int], detector: str = "cci") -> ContactEvent:
@@ -33,7 +36,7 @@ def contact_event(attempt: int, zeta: list[int], detector: str = "cci") -> Conta
 
 
 @pytest.fixture
-def cell():  # type: ignore[no-untyped-def]
+def cell() -> Iterator[ReflexCell]:
     """A sim server on an in-memory bus, a commander's bus beside it, the contact MP in force
     and the pause armed on cci attempt 2, ζ = [0, 1]."""
     network = InMemoryNetwork()
@@ -58,7 +61,7 @@ def mp_ids(server: SimServer) -> list[int]:
     return [server.runner.controllers[a].mp_id for a in ARMS]
 
 
-def test_an_event_alone_fires_the_armed_reflex_of_both_arms(cell) -> None:  # type: ignore[no-untyped-def]
+def test_an_event_alone_fires_the_armed_reflex_of_both_arms(cell: ReflexCell) -> None:
     server, bus, _, _, _, _ = cell
     assert mp_ids(server) == [5, 5]
     bus.publisher(KEYS.estimator_reflex("cci"), drop=False).put(contact_event(2, [0, 1]))
@@ -69,7 +72,7 @@ def test_an_event_alone_fires_the_armed_reflex_of_both_arms(cell) -> None:  # ty
     assert mp_ids(server) == [6, 6]
 
 
-def test_a_commanders_switch_in_the_same_tick_as_the_event_wins(cell) -> None:  # type: ignore[no-untyped-def]
+def test_a_commanders_switch_in_the_same_tick_as_the_event_wins(cell: ReflexCell) -> None:
     server, bus, cmd, frame, params, _ = cell
     bus.publisher(KEYS.estimator_reflex("cci"), drop=False).put(contact_event(2, [0, 1]))
     for sp in set_points("stretch", frame, params, commander=COMMANDER, mp_id=7):
@@ -83,7 +86,9 @@ def test_a_commanders_switch_in_the_same_tick_as_the_event_wins(cell) -> None:  
     assert server.reflexes.armed("left") is None and server.reflexes.armed("right") is None
 
 
-def test_an_event_taken_between_ticks_switches_then_and_the_next_tick_reports_it_once(cell) -> None:  # type: ignore[no-untyped-def]
+def test_an_event_taken_between_ticks_switches_then_and_the_next_tick_reports_it_once(
+    cell: ReflexCell,
+) -> None:
     server, bus, _, _, _, _ = cell
     bus.publisher(KEYS.estimator_reflex("cci"), drop=False).put(contact_event(2, [0, 1]))
     ticks_before = server.runner.tick_count
@@ -99,7 +104,7 @@ def test_an_event_taken_between_ticks_switches_then_and_the_next_tick_reports_it
     assert again == []
 
 
-def test_a_commanders_switch_at_the_tick_still_wins_over_a_reflex_fired_in_the_wait(cell) -> None:  # type: ignore[no-untyped-def]
+def test_a_commanders_switch_at_the_tick_still_wins_over_a_reflex_fired_in_the_wait(cell: ReflexCell) -> None:
     server, bus, cmd, frame, params, _ = cell
     bus.publisher(KEYS.estimator_reflex("cci"), drop=False).put(contact_event(2, [0, 1]))
     server._fire_events()
@@ -112,7 +117,7 @@ def test_a_commanders_switch_at_the_tick_still_wins_over_a_reflex_fired_in_the_w
     assert [c.arm for c in fired] == ["right"] and mp_ids(server) == [7, 6]
 
 
-def test_an_event_taken_early_is_not_lost_to_those_in_the_inbox_at_the_tick(cell) -> None:  # type: ignore[no-untyped-def]
+def test_an_event_taken_early_is_not_lost_to_those_in_the_inbox_at_the_tick(cell: ReflexCell) -> None:
     server, bus, cmd, frame, params, _ = cell
     events = bus.publisher(KEYS.estimator_reflex("cci"), drop=False)
     events.put(contact_event(2, [0, 1]))  # the one the reflex waits for, taken early
@@ -124,7 +129,7 @@ def test_an_event_taken_early_is_not_lost_to_those_in_the_inbox_at_the_tick(cell
     assert {c.mp_id for c in fired} == {6} and mp_ids(server) == [6, 6]
 
 
-def test_another_detectors_event_is_not_even_taken(cell) -> None:  # type: ignore[no-untyped-def]
+def test_another_detectors_event_is_not_even_taken(cell: ReflexCell) -> None:
     server, bus, _, _, _, _ = cell
     bus.publisher(KEYS.estimator_reflex("fc"), drop=False).put(contact_event(2, [0, 1], detector="fc"))
 
@@ -135,7 +140,7 @@ def test_another_detectors_event_is_not_even_taken(cell) -> None:  # type: ignor
     assert sorted(server._events_in) == ["cci"]  # nothing armed on fc: no fc subscription
 
 
-def test_a_reflex_armed_on_another_detector_is_fired_by_that_ones_event(cell) -> None:  # type: ignore[no-untyped-def]
+def test_a_reflex_armed_on_another_detector_is_fired_by_that_ones_event(cell: ReflexCell) -> None:
     server, bus, cmd, frame, params, _ = cell
     for sp in set_points("pause", frame, params, commander=COMMANDER, mp_id=8):
         cmd[sp.arm].put(armed(sp, "cusum", 2, (0, 1)))  # replaces the cci reflex
