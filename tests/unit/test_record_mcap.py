@@ -34,7 +34,7 @@ from common.records import open_record
 from services.record import export_mcap, main
 from services.replay import main as replay_main
 from services.replay import replay
-from tests.e2e.test_replay import synthetic_run
+from tests.integration.test_replay import synthetic_run
 from tests.unit.test_messages import MAKERS, SEED
 
 CELL = "cell0"
