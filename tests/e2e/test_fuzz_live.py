@@ -17,7 +17,8 @@ from common.bus import BusConfig, ZenohBus
 from common.keys import Keys
 from services.processes import free_port, python_module
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, wait_for
-from tests.e2e.test_launch import ROUTE_TIMEOUT_S, SHORT_ROUTE_SCENE, same_apart_from_wall_clock
+from tests.e2e.test_launch import ROUTE_TIMEOUT_S, SHORT_ROUTE_SCENE
+from tests.results import same_apart_from_wall_clock
 
 pytestmark = pytest.mark.e2e
 

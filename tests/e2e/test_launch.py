@@ -5,16 +5,13 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import io
 import json
-import math
 import os
 import re
 import signal
 import subprocess
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -25,11 +22,10 @@ from services.launch import (
     EXIT_CHILD_DIED,
     EXIT_INTERRUPTED,
     EXIT_TIMEOUT,
-    Console,
-    fixtures_fixed,
 )
 from services.processes import Child, free_port, python_module, spawn
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, wait_for
+from tests.results import same_apart_from_wall_clock
 
 pytestmark = pytest.mark.e2e
 
@@ -253,30 +249,6 @@ dz_m = 0.0
 [cable]
 start_fixture = "P3"
 """
-# What may differ between two runs of one seed: wall-clock fields. The result has none today
-# (no duration, no time stamp: sim time alone); one added to it belongs here.
-WALL_CLOCK_FIELDS: frozenset[str] = frozenset()
-FLOAT_ABS_TOL = 1e-9  # the JSON's floats are rounded (to 0.01 mm, 0.01 N): equal runs print equal ones
-
-
-def same_apart_from_wall_clock(a: Any, b: Any, path: str = "") -> list[str]:
-    """Where two result documents differ (floats within FLOAT_ABS_TOL), wall-clock fields left out."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        keys = (set(a) | set(b)) - WALL_CLOCK_FIELDS
-        return [
-            d for k in sorted(keys) for d in same_apart_from_wall_clock(a.get(k), b.get(k), f"{path}.{k}")
-        ]
-    if isinstance(a, list) and isinstance(b, list):
-        if len(a) != len(b):
-            return [f"{path}: {len(a)} items against {len(b)}"]
-        return [
-            d
-            for i, (x, y) in enumerate(zip(a, b, strict=True))
-            for d in same_apart_from_wall_clock(x, y, f"{path}[{i}]")
-        ]
-    if isinstance(a, float) and isinstance(b, float):
-        return [] if math.isclose(a, b, rel_tol=0.0, abs_tol=FLOAT_ABS_TOL) else [f"{path}: {a} against {b}"]
-    return [] if a == b and type(a) is type(b) else [f"{path}: {a!r} against {b!r}"]
 
 
 def test_two_fast_launches_with_the_same_seed_give_the_same_result(tmp_path: Path) -> None:
@@ -292,57 +264,3 @@ def test_two_fast_launches_with_the_same_seed_give_the_same_result(tmp_path: Pat
     # A stall (a process that did not take a tick within its patience) is what could explain a difference.
     stalls = [line for _, _, err in runs for line in err.splitlines() if "lock-step: no " in line]
     assert same_apart_from_wall_clock(first, second) == [], stalls
-
-
-def test_results_that_differ_anywhere_but_in_a_float_s_last_bits_are_told_apart() -> None:
-    doc = {"fixtures": [{"outcome": "success", "attempts": [{"height_mm": 0.55, "zeta": [0, 1]}]}]}
-    assert same_apart_from_wall_clock(doc, json.loads(json.dumps(doc))) == []
-    other = json.loads(json.dumps(doc))
-    other["fixtures"][0]["attempts"][0]["height_mm"] = 0.56
-    assert same_apart_from_wall_clock(doc, other) == [".fixtures[0].attempts[0].height_mm: 0.55 against 0.56"]
-    other["fixtures"][0]["attempts"][0]["zeta"] = [0, 1, 0]
-    assert len(same_apart_from_wall_clock(doc, other)) == 2
-
-
-# The console and the verdict, without processes: what the runs above rely on.
-
-
-def test_a_child_line_clears_the_progress_line_and_draws_it_again_below() -> None:
-    stream = io.StringIO()
-    console = Console(stream, tty=True)
-    console.redraw("P2 (2/4) fixing")
-    console.line("[sim] hello")
-    console.clear_progress()
-
-    assert (
-        stream.getvalue() == "\r\x1b[KP2 (2/4) fixing" + "\r\x1b[K[sim] hello\nP2 (2/4) fixing" + "\r\x1b[K"
-    )
-
-
-def test_off_a_terminal_the_console_draws_no_progress_line() -> None:
-    stream = io.StringIO()
-    console = Console(stream, tty=False)
-    console.redraw("P2 (2/4) fixing")
-    console.line("[sim] hello")
-
-    assert stream.getvalue() == "[sim] hello\n"
-
-
-def _fixture(outcome: str) -> dict[str, object]:
-    return {"fixture": "P1", "clip": "U1", "iterations": 1, "outcome": outcome, "attempts": []}
-
-
-@pytest.mark.parametrize(
-    ("result", "fixed"),
-    [
-        ({"success": True, "fixtures": [_fixture("success")]}, True),
-        ({"success": True, "fixtures": [_fixture("success"), _fixture("missed contact")]}, False),
-        ({"success": False, "fixtures": [_fixture("success")]}, False),
-        ({"success": True, "fixtures": []}, False),
-        ({"success": "yes", "fixtures": [_fixture("success")]}, False),
-    ],
-)
-def test_a_route_counts_as_fixed_only_if_the_result_and_every_fixture_say_so(
-    result: dict[str, object], fixed: bool
-) -> None:
-    assert fixtures_fixed(result) is fixed

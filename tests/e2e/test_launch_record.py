@@ -12,7 +12,8 @@ from common.keys import Keys
 from common.messages import MPContext, decode
 from common.records import open_record
 from services.replay import replay
-from tests.e2e.test_view_launch import CELL, ONE_FIXTURE_SCENE, launch, same_apart_from_wall_clock
+from tests.e2e.test_view_launch import CELL, ONE_FIXTURE_SCENE, launch
+from tests.results import same_apart_from_wall_clock
 
 pytestmark = pytest.mark.e2e
 
@@ -42,14 +43,3 @@ def test_a_fast_launch_records_its_whole_route_to_mcap_and_the_record_replays_id
     assert contexts[0].mp_id == 1, f"the record starts at the supervisor's set-point {contexts[0].mp_id}"
     r = replay(mcap)
     assert r.identical and r.events_equal and r.accounts_for_every_online_tick, r.to_json()
-
-
-def test_an_existing_record_file_is_refused_before_anything_starts(tmp_path: Path, capsys) -> None:
-    from services import launch as launch_module
-
-    existing = tmp_path / "run.mcap"
-    existing.write_bytes(b"keep me")
-
-    assert launch_module.main(["--record", str(existing)]) == launch_module.EXIT_BAD_ARGS
-    assert "exists" in capsys.readouterr().err
-    assert existing.read_bytes() == b"keep me"

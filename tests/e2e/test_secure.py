@@ -37,8 +37,8 @@ from tests.e2e.test_launch import (
     LAUNCHER_EXIT_TIMEOUT_S,
     ROUTE_TIMEOUT_S,
     SHORT_ROUTE_SCENE,
-    same_apart_from_wall_clock,
 )
+from tests.results import same_apart_from_wall_clock
 
 pytestmark = pytest.mark.e2e
 

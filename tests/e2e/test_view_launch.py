@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from services.processes import free_port, python_module
-from tests.e2e.test_launch import same_apart_from_wall_clock
+from tests.results import same_apart_from_wall_clock
 
 pytestmark = pytest.mark.e2e
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from common.cli import EXIT_BAD_INPUT, EXIT_WRITE_FAILED
 from services.launch import (
     EXIT_BAD_ARGS,
@@ -12,6 +14,7 @@ from services.launch import (
     EXIT_FIXTURE_FAILED,
     EXIT_OK,
     EXIT_RESULT_UNWRITTEN,
+    fixtures_fixed,
     read_result,
 )
 
@@ -47,3 +50,23 @@ def test_a_result_file_decides_between_fixed_and_failed(tmp_path: Path) -> None:
     path.write_text(json.dumps({**FIXED, "success": False}))
     failed = read_result(path, 1, PID)
     assert failed.code == EXIT_FIXTURE_FAILED and failed.result is not None
+
+
+def _fixture(outcome: str) -> dict[str, object]:
+    return {"fixture": "P1", "clip": "U1", "iterations": 1, "outcome": outcome, "attempts": []}
+
+
+@pytest.mark.parametrize(
+    ("result", "fixed"),
+    [
+        ({"success": True, "fixtures": [_fixture("success")]}, True),
+        ({"success": True, "fixtures": [_fixture("success"), _fixture("missed contact")]}, False),
+        ({"success": False, "fixtures": [_fixture("success")]}, False),
+        ({"success": True, "fixtures": []}, False),
+        ({"success": "yes", "fixtures": [_fixture("success")]}, False),
+    ],
+)
+def test_a_route_counts_as_fixed_only_if_the_result_and_every_fixture_say_so(
+    result: dict[str, object], fixed: bool
+) -> None:
+    assert fixtures_fixed(result) is fixed
