@@ -65,6 +65,9 @@ RHO_C_TOL = 0.1  # mean CCI against the force gain [-]
 RATE_PATTERN_FACTOR = 2.0  # the mean force rate differs at least this much between patterns [-]
 COST_GROWTH_MAX = 3.0  # late per-sample cost over early per-sample cost [-]
 RHO_E_TOL = 0.01  # settled CEI against the contact force ratio [-]
+# A smoothed push this far from min_push_n is on a known side of it: the core's compensated
+# sums and the test's reference Bartlett differ by a few ulps (~1e-15 N), never by this [N].
+BOUNDARY_MARGIN_N = 1e-6
 NOISE_BOUND_N = 5 * NOISE_N  # the raw force noise stays within this of its mean [N]
 # The 50-sample Bartlett window passes ~1/sqrt(38) of white noise; 5 sigma of that, rounded up [N].
 SMOOTHED_NOISE_BOUND_N = 5 * NOISE_N / math.sqrt(38)
@@ -307,12 +310,30 @@ def test_the_cei_is_the_smoothed_force_over_the_equally_smoothed_push_and_zero_b
     checked = 0
     for i, f_push in enumerate(pushes.tolist()):
         out = est.update(T0_NS + i * DT_NS, 5.0, f_push, Phase.PAUSE, CONTACT_MP, ATTEMPT)
-        if abs(push_s[i] - cfg.min_push_n) < 1e-6:
+        if abs(push_s[i] - cfg.min_push_n) < BOUNDARY_MARGIN_N:
             continue  # the smoothed push crossing the boundary on its way between two levels
         checked += 1
         expected = out.f_c / push_s[i] if push_s[i] >= cfg.min_push_n else 0.0
         assert out.rho_e == pytest.approx(expected, rel=1e-9, abs=1e-12)
     assert checked > len(pushes) - 10
+
+
+@pytest.mark.parametrize("side", [-1.0, 1.0], ids=["just_below", "just_above"])
+def test_a_steady_push_a_margin_below_min_push_gives_a_cei_of_0_and_a_margin_above_the_quotient(
+    side: float,
+) -> None:
+    # What the boundary means, tested a margin either side of it and never at it (where the
+    # smoothing's last bit decides, and may decide differently on another CPU).
+    cfg = EstimatorConfig()
+    f_push = cfg.min_push_n + side * BOUNDARY_MARGIN_N
+    f_c_n = 5.0
+    est = ContactEstimator(cfg)
+    for i in range(2 * cfg.samples(cfg.window_s)):  # the window full of the steady push
+        out = est.update(T0_NS + i * DT_NS, f_c_n, f_push, Phase.PAUSE, CONTACT_MP, ATTEMPT)
+    if side < 0:
+        assert out.rho_e == 0.0
+    else:
+        assert out.rho_e == pytest.approx(f_c_n / f_push, rel=1e-9)
 
 
 def test_a_push_below_min_push_never_establishes_contact_however_large_the_force() -> None:
