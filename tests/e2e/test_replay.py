@@ -98,7 +98,11 @@ def recorded_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RecordedR
 def test_a_recorded_clip_fixing_replays_bit_for_bit_with_the_online_events(recorded_run: RecordedRun) -> None:
     r = replay(recorded_run.path)
     print(json.dumps({k: v for k, v in r.to_json().items() if not k.startswith("events")}))
-    assert recorded_run.zeta_online[:3] == (0, 1, 0)
+    # What the cell did is the wall clock's (a slow machine may see the detachment late, or the
+    # rear wall after it: tests/e2e/test_estimator_process.py judges that); what the replay
+    # makes of the recording is not. The run established contact, so there are events to replay.
+    online = recorded_run.zeta_online
+    assert online[:2] == (0, 1), online
     assert r.compared
     assert r.identical, mismatch_text(r)
     assert r.ticks_replayed > MIN_TICKS
@@ -111,9 +115,11 @@ def test_a_recorded_clip_fixing_replays_bit_for_bit_with_the_online_events(recor
     assert r.ticks_compared + r.ticks_unpublished >= MIN_COVERAGE * r.online_status_ticks
     assert sum(r.inputs_from_online.values()) <= MAX_INPUTS_FROM_ONLINE * r.ticks_replayed
     assert r.events_replayed == r.events_online and r.events_online
+    # The replay ends where the online estimator did; the scripted supervisor stopped listening a
+    # little before the estimator stopped, so what it saw is a prefix of the replay's zeta.
     cci = [e for e in r.events_replayed if e.detector == "cci"]
-    assert cci[-1].zeta[:3] == (0, 1, 0)
-    assert r.zeta_per_attempt[1]["cci"][:3] == (0, 1, 0)
+    assert cci[-1].zeta[: len(online)] == online
+    assert r.zeta_per_attempt[1]["cci"][: len(online)] == online
     assert r.truncated_bytes == 0 and r.bad_samples == 0
 
 
