@@ -65,8 +65,9 @@ RHO_C_TOL = 0.1  # mean CCI against the force gain [-]
 RATE_PATTERN_FACTOR = 2.0  # the mean force rate differs at least this much between patterns [-]
 COST_GROWTH_MAX = 3.0  # late per-sample cost over early per-sample cost [-]
 RHO_E_TOL = 0.01  # settled CEI against the contact force ratio [-]
-# A smoothed push this far from min_push_n is on a known side of it: the core's compensated
-# sums and the test's reference Bartlett differ by a few ulps (~1e-15 N), never by this [N].
+# A smoothed push this far from min_push_n (or its rise over a stride this far from min_dpush_n)
+# is on a known side of it: the core's compensated sums and the test's reference Bartlett
+# (numpy's convolve, whose rounding depends on the CPU) differ by a few ulps, never by this [N].
 BOUNDARY_MARGIN_N = 1e-6
 NOISE_BOUND_N = 5 * NOISE_N  # the raw force noise stays within this of its mean [N]
 # The 50-sample Bartlett window passes ~1/sqrt(38) of white noise; 5 sigma of that, rounded up [N].
@@ -358,11 +359,17 @@ def test_cci_and_rate_are_difference_quotients_over_one_stride_of_the_smoothed_f
     d_fc = f_c[k:] - f_c[:-k]
     d_fp = f_p[k:] - f_p[:-k]
     valid = d_fp >= cfg.min_dpush_n
+    # Validity is compared only where the reference's push rise is clear of min_dpush_n: at the
+    # boundary itself the core's compensated sums and the reference may round to different sides.
+    clear = np.abs(d_fp - cfg.min_dpush_n) >= BOUNDARY_MARGIN_N
+    assert clear.sum() > clear.size - 10
     got = ins[k:]
-    assert [o.rho_c_valid for o in got] == valid.tolist()
+    core_valid = np.array([o.rho_c_valid for o in got])
+    assert core_valid[clear].tolist() == valid[clear].tolist()
     rho = np.array([o.rho_c for o in got])
-    np.testing.assert_allclose(rho[valid], d_fc[valid] / d_fp[valid], rtol=1e-9, atol=QUOTIENT_TOL)
-    assert np.all(rho[~valid] == 0.0)
+    on, off = valid & clear, ~valid & clear
+    np.testing.assert_allclose(rho[on], d_fc[on] / d_fp[on], rtol=1e-9, atol=QUOTIENT_TOL)
+    assert np.all(rho[off] == 0.0)
     dfdt = np.array([o.dfdt for o in got])
     np.testing.assert_allclose(dfdt, d_fc / (k * cfg.dt_s), rtol=0.0, atol=QUOTIENT_TOL)
     # The stride history restarts with the MP: nothing is valid before it is full again.
