@@ -1,4 +1,5 @@
-"""services.launch.read_result: what the launcher says from the supervisor's exit code and result file."""
+"""services.launch.read_result and fixtures_fixed: what the launcher says from the supervisor's exit code
+and result file, and when a route counts as fixed."""
 
 from __future__ import annotations
 
