@@ -98,6 +98,9 @@ class TruthLabel(StrEnum):
     BLOCKED_AT_BASE = "blocked at the base"
     NEVER_TOUCHED = "never touched"
     OUT_OF_POCKET = "out of the pocket"  # in at its fixing, pulled out later in the route
+    LEFT_POCKET = "left the pocket"  # in the pocket at some sample, out of it at the last
+    BLOCKED_AT_OPENING = "blocked at the opening"  # touched, but neither the base nor the pocket
+    NO_TRUTH = "no truth"  # no truth sample of the clip came in
 
 
 class StatusLevel(StrEnum):

@@ -1,7 +1,7 @@
 """The clip-fixing skill's pure core: the MP graph, the diagnosis of zeta, the re-sampling rule.
 
-No bus here. The supervisor process (to come) feeds events from the estimator
-and the arms' state, and reads which MP to run next.
+No bus here. The supervisor process (``services.supervisor``) feeds events
+from the estimator and the arms' state, and reads which MP to run next.
 
 The skill is a directed graph of manipulation primitives held as a table:
 ``TRANSITIONS[(mp, event)] -> next mp``. Every MP also exits on its time limit
@@ -82,6 +82,7 @@ from enum import StrEnum
 import numpy as np
 
 from common.errors import ConfigError
+from common.vocabulary import MP, Outcome, Seen  # the skill's words; importable from here as well
 
 PASSED_CLIP_MARGIN_M = 0.005
 # The cable is in the pocket when its centre is past the throat by this share of
@@ -117,31 +118,12 @@ def cable_y_at_clip(points_obj: np.ndarray) -> float | None:
     return float(cross[best, 1])
 
 
-class Seen(StrEnum):
-    """Where vision sees the cable at the clip's mid-plane."""
-
-    FRONT = "in front"  # not past the throat: the clip did not take it
-    POCKET = "in the pocket"
-    BEHIND = "behind"  # at or past the rear wall: it went over the clip
-
-
 def where_seen(y_m: float, rear_wall_y_m: float, cable_radius_m: float) -> Seen:
     """Where a cable crossing the clip's mid-plane at ``y_m`` lies: the pocket is past
     the throat by half the cable's radius and short of the rear wall."""
     if y_m <= POCKET_ENTRY_FRACTION * cable_radius_m:
         return Seen.FRONT
     return Seen.POCKET if y_m < rear_wall_y_m else Seen.BEHIND
-
-
-class MP(StrEnum):
-    APPROACH = "approach"
-    STRETCH = "stretch"
-    CONTACT = "contact"
-    PAUSE = "pause"
-    INSERTION = "insertion"
-    FIXED = "fixed"
-    RETREAT = "retreat"
-    DONE = "done"
 
 
 class Event(StrEnum):
@@ -212,15 +194,6 @@ def limit_event(mp: MP, elapsed_s: float, displacement_m: float, limits: dict[MP
     if displacement_m > lim.displacement_m:
         return Event.DISPLACEMENT_LIMIT
     return None
-
-
-class Outcome(StrEnum):
-    SUCCESS = "success"
-    MISSED_CONTACT = "missed contact"
-    ENTRY_BLOCKAGE = "entry blockage"
-    OVERFORCE = "overforce"
-    FALSE_DETACHMENT = "false detachment"  # zeta* but vision sees the cable in front of the clip
-    UNEXPECTED = "unexpected"
 
 
 def diagnose(zeta: tuple[int, ...]) -> Outcome:

@@ -24,8 +24,8 @@ from common.messages import (
     Indicators,
     SimStatus,
 )
-from services import supervisor_clock
-from services.supervisor_clock import LockstepIntake
+from services.supervisor import clock as supervisor_clock
+from services.supervisor.clock import LockstepIntake
 
 KEYS = Keys("unit")
 ARMS = ("left", "right")
