@@ -27,7 +27,7 @@ from common.messages import (
 from common.primitives import ARMS, FixtureFrame, SkillParams, set_points
 from common.renewal import Renewer
 from common.setpoints import armed
-from common.vocabulary import Role
+from common.vocabulary import MP, Role
 from services.core.supervisor import Ranges, ResampleRule
 from services.core.tracking import TrackingConfig
 from services.supervisor.clock import LockstepIntake
@@ -38,7 +38,9 @@ from sim.scene import Scene
 
 logger = logging.getLogger("clipfix.supervisor")
 
-COMMANDER = Role.SUPERVISOR  # the commander id on this process's set-points
+# The commander id on this process's set-points. Messages carry plain strings: a
+# word of common.vocabulary goes into one as its value.
+COMMANDER: str = Role.SUPERVISOR.value
 
 
 class Commander:
@@ -159,7 +161,7 @@ class Commander:
         return self.status_message()
 
     # ------------------------------------------------------------ plumbing
-    def _next_context(self, mp: str, attempt: int) -> int:
+    def _next_context(self, mp: MP, attempt: int) -> int:
         """Take the next mp_id and publish its MPContext."""
         self.mp_id += 1
         frame = self.frame
@@ -169,7 +171,7 @@ class Commander:
                 seq=self.mp_id,
                 commander=COMMANDER,
                 mp_id=self.mp_id,
-                mp_name=mp,
+                mp_name=mp.value,
                 attempt=attempt,
                 fixture=frame.name,
                 frame_pos_m=np.array(frame.pos_m),
@@ -179,13 +181,13 @@ class Commander:
         )
         return self.mp_id
 
-    def _send(self, mp: str, p: SkillParams, attempt: int, **kw: object) -> None:
+    def _send(self, mp: MP, p: SkillParams, attempt: int, **kw: object) -> None:
         """Publish the MP's context, then both arms' set-points, applied at once."""
         self._put_mp(mp, p, attempt, None, **kw)
         self._set(mp=mp, zeta=self.link.zeta(attempt) if self.estimation else ())
         logger.info("attempt %d: %s (h=%+.1f mm, F=%.1f N)", attempt, mp, p.height_m * 1e3, p.F_push_n)
 
-    def _arm(self, mp: str, p: SkillParams, attempt: int, zeta: tuple[int, ...], **kw: object) -> int:
+    def _arm(self, mp: MP, p: SkillParams, attempt: int, zeta: tuple[int, ...], **kw: object) -> int:
         """Arm MP ``mp`` in the sim to fire on the estimator's ``zeta`` for ``attempt``.
 
         Sent after the MP it guards (a set-point without a trigger disarms the
@@ -197,16 +199,16 @@ class Commander:
         return mp_id
 
     def _put_mp(
-        self, mp: str, p: SkillParams, attempt: int, trigger: tuple[int, ...] | None, **kw: object
+        self, mp: MP, p: SkillParams, attempt: int, trigger: tuple[int, ...] | None, **kw: object
     ) -> int:
         """The MP's context, then both arms' set-points, armed on ``trigger`` if given; its mp_id."""
         mp_id = self._next_context(mp, attempt)
-        for c in set_points(mp, self.frame, p, commander=COMMANDER, mp_id=mp_id, **kw):  # type: ignore[arg-type]
+        for c in set_points(mp.value, self.frame, p, commander=COMMANDER, mp_id=mp_id, **kw):  # type: ignore[arg-type]
             self._cmd[c.arm].put(c if trigger is None else armed(c, DETECTOR, attempt, trigger))
             self.link.count()
         return mp_id
 
-    def _switched(self, mp: str, mp_id: int, attempt: int) -> bool:
+    def _switched(self, mp: MP, mp_id: int, attempt: int) -> bool:
         """Whether the reflex ``mp_id`` fired; if so, say so in the status."""
         if not self.link.in_force(mp_id):
             return False

@@ -77,6 +77,8 @@ class Link:
     fault: tuple[str, str, str] | None = None  # the first safety hold: (code, arm, text)
     epoch: int = 0  # the sim instance the states come from (ArmState.epoch; 0: not known yet)
     restarts: int = 0  # times the states' epoch changed: the sim restarted
+    # The real-time wait between two polls [s of wall time]; a unit test steps a fake cell here instead.
+    sleep: Callable[[float], None] = time.sleep
 
     def __post_init__(self) -> None:
         self.shapes = deque(maxlen=self.config.shapes_kept)
@@ -91,7 +93,7 @@ class Link:
         look at its deadline.
         """
         if self.clock is None:
-            time.sleep(self.config.poll_s)
+            self.sleep(self.config.poll_s)
         else:
             self.clock.advance(self, stop, until_s)
 

@@ -55,7 +55,7 @@ class ShapeTracking(VisionCheck):
         frame = self.frame
         self._cmd[arm].put(
             mp_command(
-                arm=arm, commander=COMMANDER, mp_id=self._next_context(MP.TRACK, 0), mp_name=MP.TRACK,
+                arm=arm, commander=COMMANDER, mp_id=self._next_context(MP.TRACK, 0), mp_name=MP.TRACK.value,
                 frame_pos_m=frame.pos_m, frame_quat_wxyz=frame.quat_wxyz,
                 target_pos_m=tuple(object_coords(frame, target)),
             )
