@@ -61,6 +61,7 @@ from common.messages import (
     SimStatus,
 )
 from common.streams import JUMP_TICKS, StreamGate, Verdict
+from common.vocabulary import Role
 
 logger = logging.getLogger("clipfix.supervisor")
 
@@ -137,7 +138,7 @@ class LockstepIntake:
         self._indicators = -1  # the newest tick the estimator published indicators of
         self._vision_seq = -1  # the newest true shape the vision stub acked
         self._vision_sent = 0  # the frames that ack counts
-        self._gone: set[str] = set()  # "estimator", "vision": their tokens vanished
+        self._gone: set[Role] = set()  # the estimator, vision: their tokens vanished
         self._asked = False  # the current step is acked
         self._arrived: float | None = None  # when the current step's tick came in (``now``) [s]
         self._without_estimator = False  # the current step stalled on it and goes on without
@@ -173,14 +174,18 @@ class LockstepIntake:
                     keys.estimator_indicators(), self._on_indicators, expect=Indicators, inline=True
                 )
             )
-            sub(bus.watch_alive(keys.alive("estimator", "estimator"), self._gone_watch("estimator")))
+            sub(bus.watch_alive(keys.alive(Role.ESTIMATOR, Role.ESTIMATOR), self._gone_watch(Role.ESTIMATOR)))
         if vision:
             sub(
                 bus.subscribe(
                     keys.clock_ack(VISION_CLOCK_ROLE), self._on_vision_ack, expect=ClockAck, inline=True
                 )
             )
-            sub(bus.watch_alive(keys.alive(CLOCK_TOKEN_ROLE, VISION_CLOCK_ROLE), self._gone_watch("vision")))
+            sub(
+                bus.watch_alive(
+                    keys.alive(CLOCK_TOKEN_ROLE, VISION_CLOCK_ROLE), self._gone_watch(Role.VISION)
+                )
+            )
         self.clock = ClockFollower(bus, keys, role)
 
     # ------------------------------------------------------------ bus threads
@@ -218,7 +223,7 @@ class LockstepIntake:
                 self._vision_seq, self._vision_sent = m.seq, max(self._vision_sent, m.sent)
             self._cv.notify_all()
 
-    def _gone_watch(self, who: str) -> Callable[[str, bool], None]:
+    def _gone_watch(self, who: Role) -> Callable[[str, bool], None]:
         def on_token(key: str, alive: bool) -> None:
             if alive:
                 return
@@ -278,7 +283,7 @@ class LockstepIntake:
             return False
         if self._arrived is None:
             self._arrived = self._now()
-        if not self.estimation or self._without_estimator or "estimator" in self._gone:
+        if not self.estimation or self._without_estimator or Role.ESTIMATOR in self._gone:
             return True
         if self._indicators >= target:
             return True
@@ -301,7 +306,7 @@ class LockstepIntake:
             return True
         with self._cv:
             acked = self._vision_seq >= self._shape_due
-            if "vision" in self._gone or (acked and self._frames_received >= self._vision_sent):
+            if Role.VISION in self._gone or (acked and self._frames_received >= self._vision_sent):
                 return True
             assert self._arrived is not None  # the tick is in before its frames are waited for
             if self._now() - self._arrived >= VISION_PATIENCE_S:

@@ -6,7 +6,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -44,6 +44,16 @@ class Aborted(Exception):
 
 
 @dataclass
+class ClipSeen:
+    """What the physics did at the watched clip, over the truth samples since ``Link.watch``."""
+
+    in_pocket: bool = False  # at the latest sample
+    ever_in_pocket: bool = False
+    touched: bool = False  # the cable pressed on the clip harder than ``config.force_touch_n``
+    base: bool = False  # ... while touching its base
+
+
+@dataclass
 class Link:
     """What the supervisor hears from the bus.
 
@@ -68,7 +78,7 @@ class Link:
     shapes: deque[CableShape] = field(init=False)
     truth: ClipTruth | None = None
     watch_clip: str = ""
-    seen: dict[str, bool] = field(default_factory=dict)  # truth flags of watch_clip since reset
+    seen: ClipSeen | None = None  # the truth at watch_clip since watch(); None: no sample yet
     grasp_failed: bool = False
     peaks: dict[str, float] = field(default_factory=dict)  # truth: largest cable force per clip
     in_pocket_now: dict[str, bool] = field(default_factory=dict)  # truth: every clip, latest sample
@@ -160,13 +170,13 @@ class Link:
             if self.watch_clip not in m.clips:
                 return
             i = m.clips.index(self.watch_clip)
-            s = self.seen
-            s["in_pocket"] = bool(m.in_pocket[i])  # the latest, not "ever"
+            s = self.seen = self.seen or ClipSeen()
+            s.in_pocket = bool(m.in_pocket[i])  # the latest, not "ever"
             self.pocketed = self.pocketed or bool(m.in_pocket[i])
-            s["ever_in_pocket"] = s.get("ever_in_pocket", False) or bool(m.in_pocket[i])
+            s.ever_in_pocket = s.ever_in_pocket or bool(m.in_pocket[i])
             touched = bool(m.force_n[i] > self.config.force_touch_n)
-            s["touched"] = s.get("touched", False) or touched
-            s["base"] = s.get("base", False) or (bool(m.touching_base[i]) and touched)
+            s.touched = s.touched or touched
+            s.base = s.base or (bool(m.touching_base[i]) and touched)
 
     def on_status(self, m: SimStatus) -> None:
         if m.code == StatusCode.GRASP_FAILED:
@@ -180,23 +190,23 @@ class Link:
     def watch(self, clip: str) -> None:
         with self.lock:
             self.watch_clip = clip
-            self.seen = {}
+            self.seen = None
             self.pocketed = False
 
     def truth_label(self) -> TruthLabel:
         """What the physics says happened at the watched clip since ``watch``."""
         self.pull()
         with self.lock:
-            s = dict(self.seen)
-        if not s:
+            s = None if self.seen is None else replace(self.seen)
+        if s is None:
             return TruthLabel.NO_TRUTH
-        if s.get("in_pocket"):
+        if s.in_pocket:
             return TruthLabel.IN_POCKET
-        if s.get("ever_in_pocket"):
+        if s.ever_in_pocket:
             return TruthLabel.LEFT_POCKET
-        if s.get("base"):
+        if s.base:
             return TruthLabel.BLOCKED_AT_BASE
-        if s.get("touched"):
+        if s.touched:
             return TruthLabel.BLOCKED_AT_OPENING
         return TruthLabel.NEVER_TOUCHED
 
