@@ -317,8 +317,17 @@ def _affinity() -> list[int] | None:
         return None
 
 
+class FaultNotReached(TimeoutError):
+    """The cell never came to the point where the fault is injected (a busy machine can starve
+    the estimator past the sim's watchdog first): the scenario measured nothing about its fault."""
+
+
 def _into_insertion(cell: FaultCell) -> float:
-    """Wait until the supervisor's insertion has run ``SIGNAL_AFTER_S``; the sim time then [s]."""
+    """Wait until the supervisor's insertion has run ``SIGNAL_AFTER_S``; the sim time then [s].
+
+    Raises:
+        FaultNotReached: the insertion did not come (the message names what the cell reported).
+    """
     seen = cell.seen
     try:
         wait_until(lambda: seen.mp() == "insertion", EVENT_TIMEOUT_S, "the supervisor's insertion")
@@ -326,7 +335,7 @@ def _into_insertion(cell: FaultCell) -> float:
         with seen.lock:
             other = [f"{m.code}: {m.message}" for m in seen.status if m.level != "info"]
             where = "none" if seen.supervisor is None else f"{seen.supervisor.state} {seen.supervisor.mp!r}"
-        raise TimeoutError(
+        raise FaultNotReached(
             f"{exc} (the supervisor's status: {where}; the sim's: {other or 'nothing'})"
         ) from None
     _wait_sim(seen, SIGNAL_AFTER_S, "time into the insertion")
