@@ -36,24 +36,11 @@ from services.recorder import SYNC_PERIOD_S
 from services.replay import replay
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S
 from tests.e2e.test_launch import ROUTE_TIMEOUT_S
+from tests.scenes import ONE_FIXTURE_SCENE
 
 pytestmark = pytest.mark.e2e
 
 CELL = "e2e-mcap"
-# One fixture: the shortest route that still makes every kind of message (the
-# lock-step clock's acks, the supervisor's commands and status, events, both shapes).
-ONE_FIXTURE_SCENE = """
-name = "p4"
-[[fixtures]]
-name = "P4"
-clip = "C3"
-xy_m = [0.56, -0.165]
-yaw_deg = -90.0
-dz_m = 0.0
-
-[cable]
-start_fixture = "P4"
-"""
 KILL_AFTER_BYTES = 500_000  # on disk before the third recorder is SIGKILLed (a few seconds) [bytes]
 POLL_S = 0.2  # how often the test looks at the growing file [s]
 EXIT_TIMEOUT_S = 10.0

@@ -16,25 +16,13 @@ import pytest
 
 from services.processes import free_port, python_module
 from tests.results import same_apart_from_wall_clock
+from tests.scenes import ONE_FIXTURE_SCENE
 
 pytestmark = pytest.mark.e2e
 
 CELL = "e2e-view"
 ROUTE_TIMEOUT_S = 600.0  # generous: a shared machine runs the lock-step clock slower
 LAUNCHER_EXIT_TIMEOUT_S = 60.0
-# One fixture, P4 (C3, δz 0: one iteration, ζ [0, 1, 0]): the whole cell at work in a short route.
-ONE_FIXTURE_SCENE = """
-name = "p4"
-[[fixtures]]
-name = "P4"
-clip = "C3"
-xy_m = [0.56, -0.165]
-yaw_deg = -90.0
-dz_m = 0.0
-
-[cable]
-start_fixture = "P4"
-"""
 # The static scene, drawn once at the start.
 STATIC = ("/world/board", "/world/clips/P4", "/world/arms/left/base", "/world/arms/right/base")
 # What the view must have drawn on the sim_time timeline, each at least once (a plot's name and
