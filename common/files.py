@@ -7,6 +7,7 @@ happens to the writer (a crash, a full disk). Every failure to write is a
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import tempfile
@@ -27,6 +28,22 @@ FILE_MODE = 0o666 & ~_umask()
 
 class WriteFailed(OSError):
     """A file could not be written (disk full, permissions, no such folder): its own exit code."""
+
+
+def sync_to_disk(flush: Callable[[], None], f: IO[bytes], path: Path) -> None:
+    """``flush()`` what the writer buffers into ``f``, then wait until ``f`` is on disk (fsync).
+
+    A file that cannot be synced (a pipe, ``/dev/null``) is only flushed.
+
+    Raises:
+        WriteFailed: the OS refused the bytes (disk full, an I/O error).
+    """
+    try:
+        flush()
+        os.fsync(f.fileno())
+    except OSError as exc:
+        if exc.errno != errno.EINVAL:  # EINVAL: not a file that can be synced
+            raise WriteFailed(f"cannot write {path}: {exc}") from exc
 
 
 def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> None:

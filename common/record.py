@@ -28,7 +28,6 @@ Layout (format 1)::
 from __future__ import annotations
 
 import contextlib
-import errno
 import logging
 import math
 import os
@@ -42,7 +41,7 @@ from typing import IO, Any, NamedTuple, Self
 import msgpack
 
 from common.errors import ConfigError, RecordError
-from common.files import WriteFailed
+from common.files import WriteFailed, sync_to_disk
 from common.keys import Keys
 
 logger = logging.getLogger(__name__)
@@ -167,14 +166,8 @@ class RecordWriter:
         Raises:
             WriteFailed: the OS refused the bytes (disk full, an I/O error).
         """
-        if self._file is None:
-            return
-        try:
-            self._file.flush()
-            os.fsync(self._file.fileno())
-        except OSError as exc:
-            if exc.errno != errno.EINVAL:  # EINVAL: not a file that can be synced
-                raise WriteFailed(f"cannot write {self.path}: {exc}") from exc
+        if self._file is not None:
+            sync_to_disk(self._file.flush, self._file, self.path)
 
     def close(self) -> None:
         """Sync and close; idempotent. The file is closed even if the sync fails.

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import base64
 import contextlib
-import errno
 import json
 import os
 import time
@@ -16,7 +15,7 @@ from mcap.writer import CompressionType, Writer
 
 from common import foxglove
 from common.errors import ConfigError, MessageError, RecordError
-from common.files import WriteFailed
+from common.files import WriteFailed, sync_to_disk
 from common.keys import Keys
 from common.messages import ArmState, CableShape, decode, message_kinds
 from common.record import FORMAT as CFXREC_FORMAT
@@ -164,14 +163,8 @@ class McapRecordWriter:
         Raises:
             WriteFailed: the OS refused the bytes (disk full, an I/O error).
         """
-        if self._file is None:
-            return
-        try:
-            self._mcap.flush()
-            os.fsync(self._file.fileno())
-        except OSError as exc:
-            if exc.errno != errno.EINVAL:  # EINVAL: not a file that can be synced
-                raise WriteFailed(f"cannot write {self.path}: {exc}") from exc
+        if self._file is not None:
+            sync_to_disk(self._mcap.flush, self._file, self.path)
 
     def close(self) -> None:
         """Write the summary, sync and close; idempotent. The file is closed even if that fails.
