@@ -45,8 +45,8 @@ from typing import Any
 from common.bus import Credentials
 from common.clock import CLOCK_TOKEN_ROLE
 from common.errors import ConfigError
-from common.keys import Keys
-from common.vocabulary import Role
+from common.wire.keys import Keys
+from common.wire.vocabulary import Role
 
 USERS_FILE = "users"  # the router's user:password dictionary, in its own folder
 CREDENTIALS_FILE = "credentials.json"  # a process's user/password, in its identity's folder

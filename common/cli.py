@@ -79,7 +79,7 @@ def run_in_background(increment: int = BACKGROUND_NICE) -> None:
     ``nice`` alone is not enough where Linux groups processes by session
     (autogroups, on by default in most distributions' kernels, and on this
     project's machines): the scheduler first shares a core among the groups,
-    and nice orders only the threads within one. ``services.processes.spawn``
+    and nice orders only the threads within one. ``services.launch.processes.spawn``
     starts each ClipFix process in a session of its own, so a niced supervisor
     still weighed as much as the estimator. A process that leads its own
     session therefore lowers its group too: that group holds only it and its

@@ -34,9 +34,9 @@ import time
 
 from common.bus import Bus
 from common.errors import ConfigError
-from common.keys import Keys
-from common.messages import CLOCK_ROLES, ClockAck
-from common.vocabulary import Role
+from common.wire.keys import Keys
+from common.wire.messages import CLOCK_ROLES, ClockAck
+from common.wire.vocabulary import Role
 
 # The liveliness role of every follower's clock token: alive/clock/<role>.
 CLOCK_TOKEN_ROLE = Role.CLOCK

@@ -6,7 +6,7 @@ A process gives its parser and three steps; :func:`run_node` does the rest::
         return run_node(Node("clipfix-x", Role.X, build_parser(), configure, serve), argv)
 
 1. parse the arguments and start logging (``--log-level``);
-2. build the cell's :class:`~common.keys.Keys` (``--cell``), the bus configuration
+2. build the cell's :class:`~common.wire.keys.Keys` (``--cell``), the bus configuration
    (``--connect``/``--listen``/...) and the process's own config (``configure``); a
    :class:`~common.errors.ClipFixError` on the way is refused on stderr with exit
    status 2 (:func:`common.cli.refuse`), before anything is started;
@@ -32,8 +32,8 @@ from typing import Generic, TypeVar
 from common.bus import BusConfig, Shutdown, ZenohBus
 from common.cli import refuse, start_logging
 from common.errors import ClipFixError
-from common.keys import Keys
-from common.vocabulary import Role
+from common.wire.keys import Keys
+from common.wire.vocabulary import Role
 
 DEFAULT_CELL = "cell0"  # the cell namespace on the bus when --cell is not given
 

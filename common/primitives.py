@@ -16,10 +16,10 @@ import numpy as np
 
 from common.errors import ConfigError
 from common.frames import quat_to_mat
-from common.messages import MPCommand
 from common.profiles import PROFILES
 from common.setpoints import mp_command
-from common.vocabulary import ARM_NAMES
+from common.wire.messages import MPCommand
+from common.wire.vocabulary import ARM_NAMES
 
 ARMS: Final = ARM_NAMES  # plain str: the names callers index their per-arm tables and choices by
 # Stiffness of the held axes [N/m]: x keeps the segment taut, z the height.

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Final
 
-from common.vocabulary import Profile
+from common.wire.vocabulary import Profile
 
 # As plain strings: the rejections that quote them travel in SimStatus messages.
 PROFILES: Final = tuple(p.value for p in Profile)

@@ -15,8 +15,8 @@ from collections.abc import Iterable
 
 from common.bus import Bus, Publisher
 from common.errors import ClipFixError
-from common.keys import Keys
-from common.messages import SetpointRenewal
+from common.wire.keys import Keys
+from common.wire.messages import SetpointRenewal
 
 # How often a commander renews [s]: a sixth of the sim's default validity
 # (0.3 s), so neither lost renewals nor a commander that a loaded machine

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from common.messages import MPCommand
+from common.wire.messages import MPCommand
 
 IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
 # The hand's orientation in the object frame: TCP x along the cable, z down.

@@ -20,8 +20,8 @@ import zenoh
 
 from common.access import Identity, write_credentials
 from common.bus import BusConfig, Credentials, ZenohBus
-from common.keys import Keys
-from services.router import router_argv
+from common.wire.keys import Keys
+from services.router.node import router_argv
 
 KEYS = Keys("probe")
 WARMUP = 200

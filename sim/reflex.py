@@ -30,7 +30,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 from typing import Generic, TypeVar
 
-from common.messages import ContactEvent, MPCommand
+from common.wire.messages import ContactEvent, MPCommand
 
 T = TypeVar("T")
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.frames import quat_to_mat
-from common.messages import MPCommand
 from common.profiles import PROFILES, profile_fraction
+from common.wire.messages import MPCommand
 from sim.impedance import ImpedanceSetpoint, joint_torques, task_wrench
 from sim.physics import ArmKinematics
 

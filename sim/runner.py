@@ -11,7 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from common.messages import MPCommand
+from common.wire.messages import MPCommand
 from sim.physics import Cell
 from sim.robot import ArmController, Prepared, Rejection, prepare
 

@@ -6,7 +6,7 @@ pause, insertion rising to ``F_push`` (then, if asked, the forces removed at
 the pocket and a lift). ``TrialScript`` holds that script and nothing else: it
 is told what each tick showed (``Seen``) and answers with the MPs to apply
 before the next tick. The in-process harness (``sim.trials.run_trial``) and the
-bus commander (``services.experiment.live``) both drive it, tick by tick, so a
+bus commander (``services.tools.experiment.live``) both drive it, tick by tick, so a
 trial run through the processes commands the same MPs at the same ticks.
 
 No physics and no bus here: numpy and the primitives only.
@@ -21,8 +21,8 @@ from typing import NamedTuple
 import numpy as np
 
 from common.errors import ConfigError
-from common.messages import MPCommand
 from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
+from common.wire.messages import MPCommand
 
 # The phases of a trial, by index; each is named after the MP that runs in it.
 PHASES = ("stretch", "contact", "pause", "insertion", "fixed", "lift")

@@ -57,7 +57,7 @@ def run_trial(
 
     ``scene`` is the cell as the commander knows it; ``actual``, if given, the
     cell as built (the same fixtures and cable, placed with the errors a real
-    cell has: ``services.experiment.variation``).
+    cell has: ``services.tools.experiment.variation``).
     """
     base = scene or Scene()
     sc = base.at_fixture(spec.fixture)
@@ -72,7 +72,7 @@ def run_trial(
     )
     ci = cell.clip_names.index(spec.fixture)
     # The arms' forces are read along the insertion axis the commander knows, exactly as the
-    # estimator process reads them (``services.ticks``): the same axis, the same sums, bit for
+    # estimator process reads them (``services.estimator.ticks``): the same axis, the same sums, bit for
     # bit. The clip's resistance (the truth) is along the clip's own axis, as built.
     y_axis = insertion_axis(quat)
     rows: list[tuple[float, ...]] = []

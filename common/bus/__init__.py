@@ -1,6 +1,6 @@
 """The message bus: a small :class:`Bus` protocol, its zenoh implementation and an in-memory twin.
 
-Both implementations move the same bytes (``common.messages.encode``) and decode
+Both implementations move the same bytes (``common.wire.messages.encode``) and decode
 them on the receiving side, so a unit test on :class:`InMemoryBus` exercises the
 same schema checks as two processes on :class:`ZenohBus`.
 
@@ -8,7 +8,7 @@ Callbacks (``subscribe``, ``subscribe_raw``, ``watch_alive``, ``serve``) run on 
 bus thread (a zenoh thread; the publisher's thread for the in-memory bus), never
 raise into it, and must be thread-safe. A payload that fails to decode is counted
 in ``bus.decode_errors``, handed to ``on_error(key, exc)`` and skipped; so is one
-larger than its kind's cap (``common.messages.MAX_PAYLOAD_BYTES``), tested on its
+larger than its kind's cap (``common.wire.messages.MAX_PAYLOAD_BYTES``), tested on its
 length before msgpack or numpy read it. Inboxes that keep the latest messages
 drop their oldest when full and count it (``Inbox.dropped``); they never block
 the network thread that delivers.

@@ -6,7 +6,7 @@ from collections.abc import Callable, Iterable
 from types import TracebackType
 from typing import Any, Protocol, Self, TypeVar, overload
 
-from common.messages import Message
+from common.wire.messages import Message
 
 M = TypeVar("M", bound=Message)
 T = TypeVar("T")  # what an inbox holds: a message kind, or raw samples

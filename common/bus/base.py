@@ -16,8 +16,8 @@ from typing import Any, Protocol, Self, overload
 
 from common.bus.api import Declared, Inbox, M, OnError, Publisher
 from common.errors import ClipFixError, ConfigError, MessageError, QueryError
-from common.messages import Message, decode, encode, max_payload_bytes
 from common.throttle import ThrottledLog
+from common.wire.messages import Message, decode, encode, max_payload_bytes
 
 logger = logging.getLogger(__name__)
 

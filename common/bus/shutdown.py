@@ -12,7 +12,7 @@ from typing import Any, Self
 
 logger = logging.getLogger(__name__)
 
-# Set by ``services.processes.spawn`` to the spawner's pid: the child asks the
+# Set by ``services.launch.processes.spawn`` to the spawner's pid: the child asks the
 # kernel for SIGTERM when that parent dies, however it dies (SIGKILL included).
 PARENT_PID_ENV = "CLIPFIX_PARENT_PID"
 PR_SET_PDEATHSIG = 1
@@ -26,7 +26,7 @@ class Shutdown:
     Ctrl-C raises KeyboardInterrupt). Handlers are installed only from the main
     thread (Python allows no other); elsewhere only :meth:`request` sets the flag.
 
-    A process started by ``services.processes.spawn`` also stops when its
+    A process started by ``services.launch.processes.spawn`` also stops when its
     spawner dies without stopping it (a launcher killed with SIGKILL): Linux
     sends it SIGTERM then (``PR_SET_PDEATHSIG``); if the spawner is gone
     already, shutdown is requested at once.

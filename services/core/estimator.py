@@ -93,7 +93,7 @@ from enum import IntEnum
 from typing import NamedTuple
 
 from common.errors import ConfigError
-from common.vocabulary import DETECTOR_NAMES as DETECTORS
+from common.wire.vocabulary import DETECTOR_NAMES as DETECTORS
 
 CCI, FC, DFDT, CUSUM = range(4)
 
@@ -475,7 +475,7 @@ class ContactEstimator:
             phase: how to read the tick (from the MP in force).
             mp_id: the set-point in force; a new id restarts the tests.
             attempt: the clip-fixing iteration; a new one restarts zeta.
-            stream: the tick stream (``services.ticks.Tick.stream``); a new one restarts all.
+            stream: the tick stream (``services.estimator.ticks.Tick.stream``); a new one restarts all.
         """
         c = self.config
         self.ticks += 1

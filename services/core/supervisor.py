@@ -82,7 +82,7 @@ from enum import StrEnum
 import numpy as np
 
 from common.errors import ConfigError
-from common.vocabulary import MP, Outcome, Seen  # the skill's words; importable from here as well
+from common.wire.vocabulary import MP, Outcome, Seen  # the skill's words; importable from here as well
 
 PASSED_CLIP_MARGIN_M = 0.005
 # The cable is in the pocket when its centre is past the throat by this share of

@@ -3,7 +3,7 @@
 No bus, no sink, no wall clock: :class:`ViewModel` turns each decoded message
 into :class:`Logged` entities (one rerun archetype at one entity path and sim
 time) or :class:`Series` (a plot's samples as columns), and the process
-(``services.view``) hands them to a rerun recording. Every entity is placed on
+(``services.view.node``) hands them to a rerun recording. Every entity is placed on
 the ``sim_time`` timeline, the messages' own ``stamp_ns``, so a live view and
 its saved file show the same run on the same axis.
 
@@ -33,14 +33,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import rerun as rr
 
-from common.vocabulary import DETECTOR_NAMES as DETECTORS
+from common.wire.vocabulary import DETECTOR_NAMES as DETECTORS
 from services.core.estimator import EstimatorConfig
 from sim import panda
 from sim.clips import FINGER_THICKNESS_M, FLARE_LENGTH_Y_M, REAR_WALL_THICKNESS_M
 from sim.scene import Scene
 
 if TYPE_CHECKING:  # the messages module loads msgpack; a pure core takes the types only
-    from common.messages import (
+    from common.wire.messages import (
         ArmState,
         CableShape,
         ClipTruth,

@@ -28,9 +28,9 @@ import time
 from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
 from common.cli import EXIT_WRITE_FAILED, add_log_level, refuse, run_in_background, start_logging
 from common.errors import ClipFixError
-from common.keys import Keys
-from common.messages import SupervisorStatus
-from common.vocabulary import Role
+from common.wire.keys import Keys
+from common.wire.messages import SupervisorStatus
+from common.wire.vocabulary import Role
 from services.supervisor.commander import COMMANDER
 from services.supervisor.config import DEFAULT_CONFIG
 from services.supervisor.report import format_table, result_json, save_result

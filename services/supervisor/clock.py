@@ -49,8 +49,9 @@ from typing import Protocol
 
 from common.bus import Bus, Declared
 from common.clock import CLOCK_TOKEN_ROLE, ClockFollower
-from common.keys import Keys
-from common.messages import (
+from common.streams import JUMP_TICKS, StreamGate, Verdict
+from common.wire.keys import Keys
+from common.wire.messages import (
     VISION_CLOCK_ROLE,
     ArmState,
     CableShape,
@@ -60,8 +61,7 @@ from common.messages import (
     Indicators,
     SimStatus,
 )
-from common.streams import JUMP_TICKS, StreamGate, Verdict
-from common.vocabulary import Role
+from common.wire.vocabulary import Role
 
 logger = logging.getLogger("clipfix.supervisor")
 

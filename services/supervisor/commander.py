@@ -13,8 +13,11 @@ import numpy as np
 
 from common.bus import Bus
 from common.clock import CLOCK_TOKEN_ROLE
-from common.keys import Keys
-from common.messages import (
+from common.primitives import ARMS, FixtureFrame, SkillParams, set_points
+from common.renewal import Renewer
+from common.setpoints import armed
+from common.wire.keys import Keys
+from common.wire.messages import (
     VISION_CLOCK_ROLE,
     ArmState,
     CableShape,
@@ -24,10 +27,7 @@ from common.messages import (
     SimStatus,
     SupervisorStatus,
 )
-from common.primitives import ARMS, FixtureFrame, SkillParams, set_points
-from common.renewal import Renewer
-from common.setpoints import armed
-from common.vocabulary import MP, Role
+from common.wire.vocabulary import MP, Role
 from services.core.supervisor import Ranges, ResampleRule
 from services.core.tracking import TrackingConfig
 from services.supervisor.clock import LockstepIntake
@@ -39,7 +39,7 @@ from sim.scene import Scene
 logger = logging.getLogger("clipfix.supervisor")
 
 # The commander id on this process's set-points. Messages carry plain strings: a
-# word of common.vocabulary goes into one as its value.
+# word of common.wire.vocabulary goes into one as its value.
 COMMANDER: str = Role.SUPERVISOR.value
 
 

@@ -12,9 +12,9 @@ import numpy as np
 
 from common.bus import Inbox
 from common.frames import insertion_axis
-from common.messages import SKILL_DETECTOR, ArmState, CableShape, ClipTruth, ContactEvent, SimStatus
 from common.primitives import ARMS, FixtureFrame, object_coords
-from common.vocabulary import StatusCode, TruthLabel
+from common.wire.messages import SKILL_DETECTOR, ArmState, CableShape, ClipTruth, ContactEvent, SimStatus
+from common.wire.vocabulary import StatusCode, TruthLabel
 from services.supervisor.clock import LockstepIntake
 from services.supervisor.config import DEFAULT_CONFIG, SupervisorConfig
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from common.cli import EXIT_WRITE_FAILED
 from common.files import WriteFailed, write_text
-from common.vocabulary import Outcome, Seen, TruthLabel
+from common.wire.vocabulary import Outcome, Seen, TruthLabel
 from services.core.supervisor import Attempt
 
 

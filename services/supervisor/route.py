@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 
 from common.primitives import ARMS
-from common.vocabulary import Outcome, TruthLabel
+from common.wire.vocabulary import Outcome, TruthLabel
 from services.core.tracking import PlanError
 from services.supervisor.link import Aborted, SafetyStop, SimRestarted
 from services.supervisor.report import FixtureResult

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from common.primitives import RETREAT_SPEED_M_S, SkillParams
-from common.vocabulary import MP, Arm, Outcome, Seen, TruthLabel
+from common.wire.vocabulary import MP, Arm, Outcome, Seen, TruthLabel
 from services.core.supervisor import LIMIT_EVENTS, Attempt, Event, next_mp, passed_clip, sample, update
 from services.supervisor.report import FixtureResult
 from services.supervisor.status import RunState

@@ -7,7 +7,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from common.messages import SupervisorStatus
+from common.wire.messages import SupervisorStatus
 
 
 class RunState(StrEnum):

@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 from common.frames import quat_to_mat
-from common.messages import GripperCommand
 from common.primitives import object_coords
 from common.setpoints import mp_command
-from common.vocabulary import MP
+from common.wire.messages import GripperCommand
+from common.wire.vocabulary import MP
 from services.core.tracking import (
     Frame,
     PlanError,

@@ -6,8 +6,8 @@ import logging
 
 import numpy as np
 
-from common.messages import CableShape
 from common.primitives import object_coords
+from common.wire.messages import CableShape
 from services.core.supervisor import Seen, cable_y_at_clip, where_seen
 from services.core.tracking import PlanError
 from services.supervisor.commander import Commander

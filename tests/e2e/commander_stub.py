@@ -9,9 +9,9 @@ import argparse
 import threading
 
 from common.bus import BusConfig, ZenohBus, add_bus_arguments
-from common.keys import Keys
 from common.primitives import FixtureFrame, SkillParams, set_points
 from common.renewal import Renewer
+from common.wire.keys import Keys
 from sim.scene import Scene
 
 NAME = "stub"

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import pytest
 
 from common.bus import BusConfig, ZenohBus
-from common.keys import Keys
-from services.processes import Child, free_port, python_module, spawn
+from common.wire.keys import Keys
+from services.launch.processes import Child, free_port, python_module, spawn
 
 PROCESS_START_TIMEOUT_S = 60.0
 POLL_S = 0.005  # how often a wait re-checks its condition [s]
@@ -38,7 +38,7 @@ def start_sim(*args: str, cell: str = "e2e") -> Cell:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     child = spawn(
         "sim",
-        python_module("services.sim_server", "--listen", endpoint, "--cell", cell, *args),
+        python_module("services.sim", "--listen", endpoint, "--cell", cell, *args),
         echo=None,
     )
     return Cell(endpoint, Keys(cell), child)

@@ -22,12 +22,12 @@ import numpy as np
 import pytest
 
 from common.bus import BusConfig, ZenohBus
-from common.keys import Keys
-from common.messages import SKILL_DETECTOR, ArmState, ContactEvent, GripperCommand, MPCommand, SimStatus
 from common.renewal import Renewer
 from common.setpoints import armed, mp_command
-from services.arm_bridge import EXIT_ROBOT
-from services.processes import Child, free_port, python_module, spawn
+from common.wire.keys import Keys
+from common.wire.messages import SKILL_DETECTOR, ArmState, ContactEvent, GripperCommand, MPCommand, SimStatus
+from services.arm.node import EXIT_ROBOT
+from services.launch.processes import Child, free_port, python_module, spawn
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, wait_for
 
 pytest.importorskip("franky", reason="franky-control is not installed (pip install -e '.[test]')")
@@ -141,7 +141,7 @@ def bridged() -> Iterator[Bridged]:
         arm = spawn(
             "arm",
             python_module(
-                "services.arm_bridge",
+                "services.arm",
                 "--robot",
                 host,
                 "--arm",
@@ -386,7 +386,7 @@ def test_the_gripper_grasps_and_releases_and_the_state_says_whether_it_holds(bri
 def test_the_bridge_refuses_a_robot_that_is_not_there() -> None:
     host = _free_loopback_host()  # nothing listens there
     out = subprocess.run(
-        python_module("services.arm_bridge", "--robot", host, "--arm", ARM, "--realtime", "ignore"),
+        python_module("services.arm", "--robot", host, "--arm", ARM, "--realtime", "ignore"),
         capture_output=True,
         text=True,
         timeout=PROCESS_START_TIMEOUT_S,
@@ -412,7 +412,7 @@ def test_the_bridge_reports_a_lost_robot_and_exits() -> None:
         arm = spawn(
             "arm",
             python_module(
-                "services.arm_bridge",
+                "services.arm",
                 "--robot",
                 host,
                 "--arm",

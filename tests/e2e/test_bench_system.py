@@ -9,7 +9,7 @@ import json
 
 import pytest
 
-from services.processes import python_module, spawn
+from services.launch.processes import python_module, spawn
 from tests.e2e.conftest import wait_for
 
 pytestmark = pytest.mark.e2e
@@ -21,7 +21,7 @@ STATS = ("reaction_ms", "reaction_state_ms", "reaction_state_first_arm_ms")
 def test_one_run_at_the_nominal_fixture_reports_the_reactions_as_json() -> None:
     bench = spawn(
         "bench",
-        python_module("services.bench", "system", "--runs", "1", "--fixture", "P4", "--json"),
+        python_module("services.tools.bench", "system", "--runs", "1", "--fixture", "P4", "--json"),
         echo=None,
     )
     try:

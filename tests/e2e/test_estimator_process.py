@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from common.bus import ZenohBus
-from common.keys import Keys
-from common.messages import ArmState, ClipTruth, ContactEvent, EstimatorStatus, Indicators, MPContext
 from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
 from common.renewal import Renewer
+from common.wire.keys import Keys
+from common.wire.messages import ArmState, ClipTruth, ContactEvent, EstimatorStatus, Indicators, MPContext
 from services.core.supervisor import DEFAULT_LIMITS, MP
-from services.processes import Child, python_module, spawn
+from services.launch.processes import Child, python_module, spawn
 from sim.scene import Scene
 from tests.e2e.conftest import Cell, wait_for
 

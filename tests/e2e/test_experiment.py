@@ -23,7 +23,7 @@ DETECTORS = 4
 
 def _experiment(*args: str, timeout_s: float = 600.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "services.experiment.cli", *args],
+        [sys.executable, "-m", "services.tools.experiment.cli", *args],
         capture_output=True,
         text=True,
         timeout=timeout_s,
@@ -46,7 +46,16 @@ def _trial_files(out: Path) -> dict[Path, int]:
 def table1(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Table I at one trial a cell, killed after its first trials, then resumed."""
     out = tmp_path_factory.mktemp("table1")
-    argv = [sys.executable, "-m", "services.experiment.cli", "table1", "--trials", "1", "--out", str(out)]
+    argv = [
+        sys.executable,
+        "-m",
+        "services.tools.experiment.cli",
+        "table1",
+        "--trials",
+        "1",
+        "--out",
+        str(out),
+    ]
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
     proc = subprocess.Popen([*argv, "--workers", "1"], start_new_session=True, **quiet)  # type: ignore[call-overload]
     try:

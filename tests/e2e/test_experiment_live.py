@@ -17,7 +17,7 @@ RUN_TIMEOUT_S = 600.0  # a whole run on a loaded 2-core machine, never a measure
 
 def _experiment(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "services.experiment.cli", *args],
+        [sys.executable, "-m", "services.tools.experiment.cli", *args],
         capture_output=True,
         text=True,
         timeout=RUN_TIMEOUT_S,

@@ -1,4 +1,4 @@
-"""Fault scenarios on real processes (services/bench_faults.py): the sim's watchdogs and limits."""
+"""Fault scenarios on real processes (services/tools/bench/faults.py): the sim's watchdogs and limits."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from collections.abc import Callable
 
 import pytest
 
-from services import bench_faults
-from services.bench_faults import FaultResult
+from services.tools.bench import faults as bench_faults
+from services.tools.bench.faults import FaultResult
 
 pytestmark = pytest.mark.e2e
 

@@ -14,8 +14,8 @@ from typing import Any
 import pytest
 
 from common.bus import BusConfig, ZenohBus
-from common.keys import Keys
-from services.processes import free_port, python_module
+from common.wire.keys import Keys
+from services.launch.processes import free_port, python_module
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, wait_for
 from tests.e2e.test_launch import ROUTE_TIMEOUT_S, SHORT_ROUTE_SCENE
 from tests.results import same_apart_from_wall_clock
@@ -81,7 +81,7 @@ def test_a_fuzzed_fast_route_ends_as_the_unfuzzed_one_and_every_process_counted_
     wait_for_the_cell(endpoint, proc)
     fuzz = subprocess.run(
         python_module(
-            "services.fuzz", "--connect", endpoint, "--cell", CELL, "--count", str(PAYLOADS),
+            "services.tools.fuzz", "--connect", endpoint, "--cell", CELL, "--count", str(PAYLOADS),
             "--rate-hz", f"{RATE_HZ:g}", "--json",
         ),
         capture_output=True, text=True, timeout=FUZZ_TIMEOUT_S,
@@ -91,7 +91,7 @@ def test_a_fuzzed_fast_route_ends_as_the_unfuzzed_one_and_every_process_counted_
     assert fuzz.returncode == 0, fuzz.stderr[-3000:]
     sent = json.loads(fuzz.stdout)
     assert sent["sent"] == PAYLOADS and sent["epoch_known"], sent
-    assert len(sent["by_key"]) >= 20  # every key a process reads (see services.fuzz.targets)
+    assert len(sent["by_key"]) >= 20  # every key a process reads (see services.tools.fuzz.targets)
     # no process crashed or hung: the launcher reaped each as in the plain run (the background
     # ones with 0; the supervisor's says whether every fixture was fixed)
     assert "mode" in fuzzed, err[-5000:]

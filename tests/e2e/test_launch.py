@@ -16,14 +16,14 @@ from pathlib import Path
 import pytest
 
 from common.bus import BusConfig, ZenohBus
-from common.keys import Keys
-from services.launch import (
+from common.wire.keys import Keys
+from services.launch.cli import (
     EXIT_BAD_ARGS,
     EXIT_CHILD_DIED,
     EXIT_INTERRUPTED,
     EXIT_TIMEOUT,
 )
-from services.processes import Child, free_port, python_module, spawn
+from services.launch.processes import Child, free_port, python_module, spawn
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, wait_for
 from tests.results import same_apart_from_wall_clock
 
@@ -65,7 +65,7 @@ def assert_nothing_left(pids: dict[str, int]) -> None:
 
 @pytest.fixture
 def launch() -> Iterator[Callable[..., tuple[Child, str]]]:
-    """Start ``python -m services.launch --fast`` on a fresh endpoint; returns (launcher, endpoint).
+    """Start ``python -m services.launch.cli --fast`` on a fresh endpoint; returns (launcher, endpoint).
 
     After the test the launcher and anything it started are killed, so a failing
     test leaves nothing behind either.

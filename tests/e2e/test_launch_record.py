@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from common.keys import Keys
-from common.messages import MPContext, decode
-from common.records import open_record
-from services.replay import replay
+from common.wire.keys import Keys
+from common.wire.messages import MPContext, decode
+from common.wire.records import open_record
+from services.tools.replay import replay
 from tests.e2e.test_view_launch import CELL, ONE_FIXTURE_SCENE, launch
 from tests.results import same_apart_from_wall_clock
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from common.clock import ClockFollower
-from common.messages import ArmState, Indicators, MPContext, SimStatus
 from common.primitives import FixtureFrame, SkillParams, set_points
-from services.processes import python_module, spawn
+from common.wire.messages import ArmState, Indicators, MPContext, SimStatus
+from services.launch.processes import python_module, spawn
 from sim.scene import Scene
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, wait_for
 

@@ -25,7 +25,7 @@ def test_a_live_trial_over_a_lossy_bus_runs_through_and_the_estimator_reports_th
         "--fault-drop", str(DROP), "--fault-dup", "0.01", "--fault-reorder", "0.01", "--fault-seed", "1",
     ]  # fmt: skip
     done = subprocess.run(
-        [sys.executable, "-m", "services.experiment.cli", *argv],
+        [sys.executable, "-m", "services.tools.experiment.cli", *argv],
         capture_output=True,
         text=True,
         timeout=RUN_TIMEOUT_S,

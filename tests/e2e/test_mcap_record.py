@@ -17,12 +17,12 @@ from typing import Any
 import pytest
 from mcap.reader import make_reader
 
-from common import foxglove
 from common.bus import BusConfig, ZenohBus
-from common.keys import Keys
-from common.messages import decode, message_kinds
-from common.record import RecordReader
-from common.record_mcap import (
+from common.wire import foxglove
+from common.wire.keys import Keys
+from common.wire.messages import decode, message_kinds
+from common.wire.record import RecordReader
+from common.wire.record_mcap import (
     KEY_META,
     VIEW_META,
     VIEW_SCENE_TOPIC,
@@ -30,10 +30,10 @@ from common.record_mcap import (
     McapRecordReader,
     topic_of,
 )
-from common.records import open_record
-from services.processes import Child, free_port, python_module, spawn
-from services.recorder import SYNC_PERIOD_S
-from services.replay import replay
+from common.wire.records import open_record
+from services.launch.processes import Child, free_port, python_module, spawn
+from services.recorder.node import SYNC_PERIOD_S
+from services.tools.replay import replay
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S
 from tests.e2e.test_launch import ROUTE_TIMEOUT_S
 from tests.scenes import ONE_FIXTURE_SCENE
@@ -130,7 +130,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Recorded]:
 def exported(recorded: Recorded) -> Path:
     out = recorded.cfxrec.with_suffix(".mcap")
     done = subprocess.run(
-        python_module("services.record", "export", str(recorded.cfxrec), "--mcap", str(out)),
+        python_module("services.tools.record", "export", str(recorded.cfxrec), "--mcap", str(out)),
         capture_output=True,
         text=True,
         timeout=PROCESS_START_TIMEOUT_S,
@@ -243,6 +243,9 @@ def test_a_sigkilled_mcap_recorder_leaves_a_file_that_reads_up_to_its_last_sync(
     missing_s = (recorded.killed_ns - records[-1].recv_ns) / 1e9
     assert 0.0 <= missing_s <= SYNC_PERIOD_S + SLOW_MACHINE_MARGIN_S, missing_s
     done = subprocess.run(
-        python_module("services.replay", str(recorded.killed)), capture_output=True, text=True, timeout=60
+        python_module("services.tools.replay", str(recorded.killed)),
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert done.returncode in (0, 1) and "Traceback" not in done.stderr, done.stderr

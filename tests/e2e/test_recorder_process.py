@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from common.messages import decode
-from common.record import Record, RecordReader
-from services.processes import Child, python_module, spawn
-from services.recorder import SYNC_PERIOD_S
+from common.wire.messages import decode
+from common.wire.record import Record, RecordReader
+from services.launch.processes import Child, python_module, spawn
+from services.recorder.node import SYNC_PERIOD_S
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S
 
 pytestmark = pytest.mark.e2e

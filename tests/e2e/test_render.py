@@ -19,9 +19,9 @@ import pytest
 from PIL import Image
 
 from common.bus import BusConfig, ZenohBus
-from common.record import RecordWriter
-from services.processes import Child, free_port
-from services.render.timeline import frames, open_run, scan, window
+from common.wire.record import RecordWriter
+from services.launch.processes import Child, free_port
+from services.tools.render.timeline import frames, open_run, scan, window
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, start_sim
 from tests.e2e.test_estimator_process import Supervisor, params
 from tests.e2e.test_replay import start_estimator_to, start_recorder
@@ -82,7 +82,7 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> Iterator[RenderRun]:
 def render(*args: object, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     """clipfix-render as a user runs it, in a process of its own."""
     return subprocess.run(
-        [sys.executable, "-m", "services.render", *map(str, args)],
+        [sys.executable, "-m", "services.tools.render", *map(str, args)],
         capture_output=True,
         text=True,
         timeout=RENDER_TIMEOUT_S,

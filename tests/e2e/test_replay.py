@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from common.bus import BusConfig, ZenohBus
-from common.keys import Keys
-from common.messages import Indicators, decode, encode
-from common.record import Record, RecordReader
-from services.processes import Child, free_port, python_module, spawn
-from services.replay import replay
+from common.wire.keys import Keys
+from common.wire.messages import Indicators, decode, encode
+from common.wire.record import Record, RecordReader
+from services.launch.processes import Child, free_port, python_module, spawn
+from services.tools.replay import replay
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, Cell, start_sim
 from tests.e2e.test_estimator_process import Supervisor, params
 from tests.integration.test_replay import mismatch_text, rewrite

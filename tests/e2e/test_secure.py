@@ -21,8 +21,8 @@ import pytest
 from common.access import CredentialSet, Identity
 from common.bus import BusConfig, Credentials, ZenohBus
 from common.errors import ClipFixError
-from common.keys import Keys
-from common.messages import (
+from common.wire.keys import Keys
+from common.wire.messages import (
     DETECTORS,
     ContactEvent,
     GripperCommand,
@@ -31,7 +31,7 @@ from common.messages import (
     SupervisorStatus,
     decode,
 )
-from services.processes import free_port, python_module
+from services.launch.processes import free_port, python_module
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S
 from tests.e2e.test_launch import (
     LAUNCHER_EXIT_TIMEOUT_S,
@@ -224,7 +224,7 @@ def test_a_rogue_session_is_denied_everything_and_the_secure_run_ends_as_without
 
         code, result = finish(run)
 
-    # zenoh's router logged each refused login (clipfix-router shows them: services/router.py)
+    # zenoh's router logged each refused login (clipfix-router shows them: services/router/node.py)
     router_log = [line for line in run.lines if line.startswith("[router]")]
     assert any("UsrPwd extension - Recv InitSyn. Expected extension." in line for line in router_log)
     assert any("UsrPwd extension - Recv OpenSyn. Invalid password." in line for line in router_log)

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from common.bus import ZenohBus
-from common.keys import Keys
-from common.messages import ArmState, ClipTruth, ContactEvent, GripperCommand, SimStatus, encode
 from common.primitives import FixtureFrame, SkillParams, set_points
 from common.setpoints import armed
-from services.demo import run_demo
-from services.processes import python_module, spawn
+from common.wire.keys import Keys
+from common.wire.messages import ArmState, ClipTruth, ContactEvent, GripperCommand, SimStatus, encode
+from services.launch.processes import python_module, spawn
+from services.tools.demo import run_demo
 from sim.scene import Scene
 from tests.e2e.conftest import Cell, wait_for
 

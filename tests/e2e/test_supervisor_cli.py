@@ -7,8 +7,8 @@ import subprocess
 
 import pytest
 
-from common.messages import SupervisorStatus
-from services.processes import python_module, spawn
+from common.wire.messages import SupervisorStatus
+from services.launch.processes import python_module, spawn
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, wait_for
 
 pytestmark = pytest.mark.e2e

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from services.processes import python_module, spawn
+from services.launch.processes import python_module, spawn
 from tests.e2e.conftest import wait_for
 
 pytestmark = pytest.mark.e2e

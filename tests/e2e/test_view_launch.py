@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from services.processes import free_port, python_module
+from services.launch.processes import free_port, python_module
 from tests.results import same_apart_from_wall_clock
 from tests.scenes import ONE_FIXTURE_SCENE
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from common.bus import ZenohBus
-from common.messages import CableShape, SimStatus, encode
-from services.processes import Child, python_module, spawn
+from common.wire.messages import CableShape, SimStatus, encode
+from services.launch.processes import Child, python_module, spawn
 from tests.e2e.conftest import PROCESS_START_TIMEOUT_S, Cell, wait_for
 
 pytestmark = pytest.mark.e2e
@@ -170,12 +170,12 @@ def test_the_vision_skips_bad_samples_and_keeps_publishing(sim_factory, bus_to, 
     [
         ("services.vision", ["--noise-mm", "-1"], "clipfix-vision: noise_m=-0.001 is invalid"),
         ("services.vision", ["--latency-ms", "5000"], "clipfix-vision: latency_s=5.0 is invalid"),
-        ("services.sim_server", ["--shape-hz", "-1"], "clipfix-sim: shape_hz=-1.0 is invalid"),
-        ("services.sim_server", ["--shape-hz", "2000"], "clipfix-sim: shape_hz=2000.0 is invalid"),
-        ("services.sim_server", ["--truth-hz", "nan"], "clipfix-sim: truth_hz=nan is invalid"),
-        ("services.sim_server", ["--cpu", "-1"], "clipfix-sim: cpu=-1 is invalid"),
-        ("services.sim_server", ["--cpu", "4096"], "clipfix-sim: cpu=4096 is invalid"),
-        ("services.sim_server", ["--pacing", "nap"], "--pacing: invalid choice: 'nap'"),
+        ("services.sim", ["--shape-hz", "-1"], "clipfix-sim: shape_hz=-1.0 is invalid"),
+        ("services.sim", ["--shape-hz", "2000"], "clipfix-sim: shape_hz=2000.0 is invalid"),
+        ("services.sim", ["--truth-hz", "nan"], "clipfix-sim: truth_hz=nan is invalid"),
+        ("services.sim", ["--cpu", "-1"], "clipfix-sim: cpu=-1 is invalid"),
+        ("services.sim", ["--cpu", "4096"], "clipfix-sim: cpu=4096 is invalid"),
+        ("services.sim", ["--pacing", "nap"], "--pacing: invalid choice: 'nap'"),
         ("services.estimator", ["--log-level", "loud"], "--log-level: invalid choice: 'LOUD'"),
         ("services.supervisor", ["status", "--log-level", "loud"], "--log-level: invalid choice: 'LOUD'"),
     ],

@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 
 from common.bus import InMemoryBus, InMemoryNetwork
-from common.keys import Keys
-from common.messages import ArmState, ContactEvent, Indicators, MPContext, decode, encode
-from common.record import Record, RecordReader, RecordWriter
+from common.wire.keys import Keys
+from common.wire.messages import ArmState, ContactEvent, Indicators, MPContext, decode, encode
+from common.wire.record import Record, RecordReader, RecordWriter
 from services.core.estimator import EstimatorConfig
-from services.estimator import EstimatorNode
-from services.recorder import Recorder
-from services.replay import ReplayResult, replay
+from services.estimator.node import EstimatorNode
+from services.recorder.node import Recorder
+from services.tools.replay import ReplayResult, replay
 
 FIXTURE = "P4"
 

@@ -12,7 +12,7 @@ import functools
 import numpy as np
 import pytest
 
-from services.experiment.trials import INSERTION, Setting, scene_of
+from services.tools.experiment.trials import INSERTION, Setting, scene_of
 from sim.scene import SensorModel
 from sim.trials import TrialRecord, TrialSpec, run_trial
 

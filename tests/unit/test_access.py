@@ -28,9 +28,9 @@ from common.access import (
 )
 from common.bus import BusConfig, Credentials, ZenohBus
 from common.errors import ClipFixError, ConfigError
-from common.keys import Keys
-from common.messages import SimStatus
-from services.processes import free_port
+from common.wire.keys import Keys
+from common.wire.messages import SimStatus
+from services.launch.processes import free_port
 
 KEYS = Keys("acl")
 WAIT_S = 10.0  # upper bound for a sample to cross the router on loopback [s]

@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from services.bench_sweep import scene_with_dz, tally
+from services.tools.bench.sweep import scene_with_dz, tally
 from sim.scene import Scene, load_scene
 
 

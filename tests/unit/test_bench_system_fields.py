@@ -5,8 +5,8 @@ from __future__ import annotations
 import msgpack
 import numpy as np
 
-from common.messages import ArmState, SimStatus, encode
-from services.bench_system import state_fields
+from common.wire.messages import ArmState, SimStatus, encode
+from services.tools.bench.system import state_fields
 
 
 def arm_state(mp_id: int = 7, wall_ns: int = 123_456) -> ArmState:

@@ -25,8 +25,8 @@ from common.bus import (
     add_bus_arguments,
 )
 from common.errors import ClipFixError, ConfigError, MessageError, QueryError
-from common.keys import Keys
-from common.messages import ArmState, GripperCommand, Message, SimStatus, decode, encode
+from common.wire.keys import Keys
+from common.wire.messages import ArmState, GripperCommand, Message, SimStatus, decode, encode
 
 SEED = 7
 WAIT_S = 5.0  # upper bound for anything to cross loopback zenoh [s]

@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 
 import common.bus.base
 from common.bus import BusConfig, InMemoryBus, InMemoryNetwork, ZenohBus
-from common.keys import Keys
-from common.messages import (
+from common.wire.keys import Keys
+from common.wire.messages import (
     MAX_ANY_PAYLOAD_BYTES,
     MAX_PAYLOAD_BYTES,
     ArmState,
@@ -24,7 +24,7 @@ from common.messages import (
     max_payload_bytes,
     message_kinds,
 )
-from services.processes import free_port
+from services.launch.processes import free_port
 from tests.unit.test_bus import arm_state, status, wait_until
 
 KEYS = Keys("limits")
@@ -54,7 +54,7 @@ def zenoh_pair() -> Iterator[tuple[ZenohBus, ZenohBus]]:
 
 def test_every_kind_has_a_size_cap_well_above_its_real_messages() -> None:
     # The wire's own kinds (other test modules register kinds of their own).
-    wire = {k for k, cls in message_kinds().items() if cls.__module__ == "common.messages"}
+    wire = {k for k, cls in message_kinds().items() if cls.__module__ == "common.wire.messages"}
     assert set(MAX_PAYLOAD_BYTES) == wire
     assert len(encode(arm_state(1))) * 3 < max_payload_bytes(ArmState)
     shape = CableShape(  # a long cable: 200 points

@@ -7,8 +7,8 @@ import pytest
 from common.bus import InMemoryBus, InMemoryNetwork
 from common.clock import ClockFollower
 from common.errors import ConfigError
-from common.keys import Keys
-from common.messages import ClockAck
+from common.wire.keys import Keys
+from common.wire.messages import ClockAck
 
 KEYS = Keys("unit")
 

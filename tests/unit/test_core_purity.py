@@ -12,6 +12,7 @@ CORES = [
     "services.core.supervisor",
     "services.core.tracking",
     "services.core.vision",
+    "services.core.scoring",
     "common.profiles",
     "common.frames",
     "sim.impedance",

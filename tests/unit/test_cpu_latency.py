@@ -14,7 +14,8 @@ import pytest
 
 from common.cli import CPU_LATENCY_US_MAX, CpuLatencyRequest
 from common.errors import ConfigError
-from services import estimator, sim_server
+from services.estimator import node as estimator
+from services.sim import server as sim_server
 
 
 def open_fds() -> set[str]:

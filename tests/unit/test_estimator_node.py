@@ -1,18 +1,18 @@
-"""services.estimator.EstimatorNode on an in-memory bus: restarts and absurd input are counted, not fatal."""
+"""The estimator's EstimatorNode on an in-memory bus: restarts and absurd input are counted, not fatal."""
 
 from __future__ import annotations
 
 import dataclasses
 
-import msgpack  # only to forge a payload; the project encodes via common.messages
+import msgpack  # only to forge a payload; the project encodes via common.wire.messages
 import numpy as np
 import pytest
 
 from common.bus import InMemoryBus
-from common.keys import Keys
-from common.messages import ArmState, Indicators, MPContext, encode
+from common.wire.keys import Keys
+from common.wire.messages import ArmState, Indicators, MPContext, encode
 from services.core.estimator import EstimatorConfig
-from services.estimator import EstimatorNode
+from services.estimator.node import EstimatorNode
 
 KEYS = Keys("cell0")
 EPOCH, NEXT_EPOCH = 11, 12

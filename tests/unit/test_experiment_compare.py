@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.messages import ContactEvent, Indicators
+from common.wire.messages import ContactEvent, Indicators
 from services.core.estimator import ContactEstimator, Output
-from services.experiment import compare
-from services.experiment.trials import Protocol, _feed, plan_of, run_in_process, table_settings
+from services.tools.experiment import compare
+from services.tools.experiment.trials import Protocol, _feed, plan_of, run_in_process, table_settings
 
 DT_NS = 1_000_000
 

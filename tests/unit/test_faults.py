@@ -57,7 +57,7 @@ def test_rates_out_of_range_are_refused(kwargs: dict[str, float]) -> None:
 
 
 def test_the_flags_of_the_rates_read_back_equal() -> None:
-    from services.sim_server import build_parser
+    from services.sim.server import build_parser
 
     rates = FaultRates(drop=0.05, dup=0.01, reorder=0.02, seed=3)
     assert fault_rates(build_parser().parse_args(rates.argv())) == rates
@@ -65,8 +65,8 @@ def test_the_flags_of_the_rates_read_back_equal() -> None:
 
 
 def test_the_launcher_passes_faults_to_the_sim_off_the_lockstep_clock_and_refuses_them_on_it() -> None:
-    from services.launch import build_parser as launch_parser
-    from services.launch import check_faults
+    from services.launch.cli import build_parser as launch_parser
+    from services.launch.cli import check_faults
 
     rates = FaultRates(drop=0.05, seed=2)
     check_faults(rates, "realtime")
@@ -78,7 +78,7 @@ def test_the_launcher_passes_faults_to_the_sim_off_the_lockstep_clock_and_refuse
 
 
 def test_the_experiment_refuses_faults_without_live(capsys: pytest.CaptureFixture[str]) -> None:
-    from services.experiment.cli import main
+    from services.tools.experiment.cli import main
 
     assert main(["table1", "--fault-drop", "0.05"]) == 2
     assert "--live" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""services.fuzz: every payload it makes is refused by its reader, by decode or by rule, never taken."""
+"""services.tools.fuzz: every payload it makes is refused by its reader, by decode or by rule, never taken."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from common.errors import MessageError
-from common.keys import Keys
-from common.messages import ArmState, ClockAck, Indicators, MPCommand, decode, max_payload_bytes
-from services.fuzz import CASES, COUNT, DECODABLE_OK, FUZZ_COMMANDER, HUGE_SEQ_MIN, Fuzzer, targets
+from common.wire.keys import Keys
+from common.wire.messages import ArmState, ClockAck, Indicators, MPCommand, decode, max_payload_bytes
+from services.tools.fuzz import CASES, COUNT, DECODABLE_OK, FUZZ_COMMANDER, HUGE_SEQ_MIN, Fuzzer, targets
 
 KEYS = Keys("fuzz")
 EPOCH = 1234

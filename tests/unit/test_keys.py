@@ -1,4 +1,4 @@
-"""Layout, isolation and validation of common.keys."""
+"""Layout, isolation and validation of common.wire.keys."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 import zenoh
 
 from common.errors import ConfigError
-from common.keys import ROOT, Keys
+from common.wire.keys import ROOT, Keys
 
 
 def every_key(keys: Keys) -> list[str]:

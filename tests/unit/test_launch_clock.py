@@ -9,7 +9,7 @@ import pytest
 
 from common.bus import Shutdown
 from common.errors import ConfigError
-from services import launch
+from services.launch import cli as launch
 
 
 def argv_of(*flags: str) -> dict[str, list[str]]:

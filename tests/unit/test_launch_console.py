@@ -1,10 +1,10 @@
-"""services.launch.Console: child lines and the progress line, on a terminal and off it."""
+"""services.launch.cli.Console: child lines and the progress line, on a terminal and off it."""
 
 from __future__ import annotations
 
 import io
 
-from services.launch import Console
+from services.launch.cli import Console
 
 
 def test_a_child_line_clears_the_progress_line_and_draws_it_again_below() -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from services import launch as launch_module
+from services.launch import cli as launch_module
 
 
 def test_an_existing_record_file_is_refused_before_anything_starts(

@@ -1,4 +1,4 @@
-"""services.launch.read_result and fixtures_fixed: what the launcher says from the supervisor's exit code
+"""services.launch.cli.read_result and fixtures_fixed: what the launcher says from the supervisor's exit code
 and result file, and when a route counts as fixed."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from common.cli import EXIT_BAD_INPUT, EXIT_WRITE_FAILED
-from services.launch import (
+from services.launch.cli import (
     EXIT_BAD_ARGS,
     EXIT_CHILD_DIED,
     EXIT_FIXTURE_FAILED,

@@ -11,7 +11,11 @@ import pytest
 from common.access import CredentialSet, Identity, write_credentials
 from common.bus import BusConfig, Shutdown
 from common.errors import ConfigError
-from services import estimator, launch, sim_server, supervisor, vision
+from services import supervisor
+from services.estimator import node as estimator
+from services.launch import cli as launch
+from services.sim import server as sim_server
+from services.vision import node as vision
 
 ENDPOINT = "tcp/127.0.0.1:1"
 PARSERS = {

@@ -7,8 +7,8 @@ import sys
 from pathlib import Path
 
 from common.bus import Shutdown
-from services import launch
-from services.processes import spawn
+from services.launch import cli as launch
+from services.launch.processes import spawn
 
 EXIT_WAIT_S = 30.0  # a child that exits at once, on a busy machine [s]
 

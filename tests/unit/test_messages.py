@@ -1,4 +1,4 @@
-"""Round trips and rejections of common.messages."""
+"""Round trips and rejections of common.wire.messages."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import math
 from collections.abc import Callable
 from typing import Any, cast
 
-import msgpack  # only to forge bad payloads; the project encodes via common.messages
+import msgpack  # only to forge bad payloads; the project encodes via common.wire.messages
 import numpy as np
 import pytest
 
 from common.errors import MessageError
-from common.messages import (
+from common.wire.messages import (
     EFFORT_LIMIT,
     SCHEMA_VERSION,
     ArmState,

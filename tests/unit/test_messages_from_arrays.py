@@ -1,4 +1,4 @@
-"""Message.from_arrays: the sim's trusted 1 kHz construction path of common.messages."""
+"""Message.from_arrays: the sim's trusted 1 kHz construction path of common.wire.messages."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from common.errors import MessageError
-from common.messages import ArmState, decode, encode
+from common.wire.messages import ArmState, decode, encode
 
 SEED = 20240612
 

@@ -1,4 +1,4 @@
-"""Property tests of common.messages' decoder, for every message kind (hypothesis).
+"""Property tests of common.wire.messages' decoder, for every message kind (hypothesis).
 
 Valid messages are drawn from each kind's own schema (field types, shapes,
 choices, bounds, limits), so a kind added later is covered without a line
@@ -15,15 +15,15 @@ import math
 import typing
 from typing import Any
 
-import msgpack  # only to forge payloads; the project encodes via common.messages
+import msgpack  # only to forge payloads; the project encodes via common.wire.messages
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from common import messages
 from common.errors import MessageError
-from common.messages import Message, decode, encode, message_kinds
+from common.wire import messages
+from common.wire.messages import Message, decode, encode, message_kinds
 
 # No deadline: the tests must hold on a loaded machine; hypothesis's own
 # timing health check likewise says nothing about the decoder.

@@ -9,9 +9,9 @@ from contextlib import ExitStack
 from common.bus import BusConfig, ZenohBus, add_bus_arguments
 from common.cli import EXIT_BAD_INPUT, add_log_level
 from common.errors import ConfigError
-from common.keys import Keys
 from common.node import DEFAULT_CELL, Exit, Node, Running, Setup, add_cell_argument, run_node
-from common.vocabulary import Role
+from common.wire.keys import Keys
+from common.wire.vocabulary import Role
 
 WAIT_S = 5.0  # upper bound for a token to cross loopback zenoh [s]
 

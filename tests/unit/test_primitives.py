@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from common.frames import quat_to_mat
-from common.messages import MPCommand
 from common.primitives import RETREAT_SPEED_M_S, FixtureFrame, SkillParams, object_coords, set_points
+from common.wire.messages import MPCommand
 
 FRAME = FixtureFrame("P1", (0.5, 0.1, 0.08), (1.0, 0.0, 0.0, 0.0))
 # Object-frame hand positions behind the clip (past its rear wall at y ~ 16 mm).

@@ -1,4 +1,4 @@
-"""common.record: the record file format, its writer and its lazy reader."""
+"""common.wire.record: the record file format, its writer and its lazy reader."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import time
 import tracemalloc
 from pathlib import Path
 
-import msgpack  # only to forge bad files; the project writes through common.record
+import msgpack  # only to forge bad files; the project writes through common.wire.record
 import numpy as np
 import pytest
 
 from common.errors import ClipFixError, ConfigError, RecordError
 from common.files import WriteFailed
-from common.record import FORMAT, MAGIC, Record, RecordReader, RecordWriter
+from common.wire.record import FORMAT, MAGIC, Record, RecordReader, RecordWriter
 
 SEED = 20241214
 CELL = "cell0"
@@ -102,7 +102,7 @@ def test_a_truncated_last_record_is_reported_and_the_ones_before_it_are_kept(
     data = (tmp_path / "r.cfxrec").read_bytes()
     (tmp_path / "cut.cfxrec").write_bytes(data[:-cut])
     reader = RecordReader(tmp_path / "cut.cfxrec")
-    with caplog.at_level(logging.WARNING, logger="common.record"):
+    with caplog.at_level(logging.WARNING, logger="common.wire.record"):
         got = list(reader)
     assert got == records[:-1]
     last = len(msgpack.packb([19, records[-1].key, records[-1].payload], use_bin_type=True))

@@ -1,4 +1,4 @@
-"""common.record_mcap and common.records: MCAP recordings that give back every payload byte for byte."""
+"""The MCAP writer and reader (common.wire): recordings that give back every payload byte for byte."""
 
 from __future__ import annotations
 
@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from common import foxglove
 from common.errors import RecordError
 from common.frames import quat_to_mat
-from common.keys import Keys
-from common.messages import CableShape, encode, message_kinds
-from common.record import Record, RecordReader, RecordWriter
-from common.record_mcap import (
+from common.wire import foxglove
+from common.wire.keys import Keys
+from common.wire.messages import CableShape, encode, message_kinds
+from common.wire.record import Record, RecordReader, RecordWriter
+from common.wire.record_mcap import (
     KEY_META,
     MAGIC,
     VIEW_META,
@@ -30,10 +30,10 @@ from common.record_mcap import (
     payload_of,
     topic_of,
 )
-from common.records import open_record
-from services.record import export_mcap, main
-from services.replay import main as replay_main
-from services.replay import replay
+from common.wire.records import open_record
+from services.tools.record import export_mcap, main
+from services.tools.replay import main as replay_main
+from services.tools.replay import replay
 from tests.integration.test_replay import synthetic_run
 from tests.unit.test_messages import MAKERS, SEED
 
@@ -52,6 +52,8 @@ ODD_PAYLOADS = {
     "an int key": msgpack.packb({1: 2}),
     "an unknown kind": msgpack.packb({"v": 1, "kind": "nobody_sends_this", "x": 1.25}),
 }
+# An MCAP footer record: opcode, length, summary start, summary offset start, CRC.
+FOOTER_RECORD_BYTES = 1 + 8 + 8 + 8 + 4
 VIEW_PERIODS = 5  # 3D-view periods the test hand sample stream covers
 
 
@@ -216,9 +218,10 @@ def test_a_recording_cut_anywhere_after_its_header_reads_up_to_its_last_whole_ch
     write_mcap(tmp_path / "whole.mcap", records, sync_every=10)  # a chunk every 10 records
     data = (tmp_path / "whole.mcap").read_bytes()
     header_end = data.index(b"clock_offset_ns") + 64  # past the clipfix metadata
+    footer_start = len(data) - len(MAGIC) - FOOTER_RECORD_BYTES  # a cut past it has the whole footer's opcode
     cut = tmp_path / "cut.mcap"
     lengths = []
-    for size in range(header_end, len(data), max(1, (len(data) - header_end) // 60)):
+    for size in range(header_end, footer_start, max(1, (footer_start - header_end) // 60)):
         cut.write_bytes(data[:size])
         reader = McapRecordReader(cut)
         with caplog.at_level(logging.WARNING):

@@ -1,4 +1,4 @@
-"""services.recorder: samples reach the disk within SYNC_PERIOD_S; a write failure has its own exit code."""
+"""The recorder node: samples reach the disk within SYNC_PERIOD_S; a write failure has its own exit code."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import pytest
 
 from common.cli import EXIT_BAD_INPUT, EXIT_WRITE_FAILED
 from common.errors import ConfigError
-from common.record import RecordReader, RecordWriter
-from services import recorder as rec
-from services.recorder import DRAIN_PERIOD_S, SYNC_PERIOD_S, Recorder
+from common.wire.record import RecordReader, RecordWriter
+from services.recorder import node as rec
+from services.recorder.node import DRAIN_PERIOD_S, SYNC_PERIOD_S, Recorder
 
 KEY = "clipfix/cell0/sim/status"
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from common.errors import MessageError
-from common.messages import ContactEvent, MPCommand, decode, encode
 from common.setpoints import armed, mp_command
+from common.wire.messages import ContactEvent, MPCommand, decode, encode
 from sim.reflex import Reflexes, fires
 
 

@@ -1,4 +1,4 @@
-"""services.render.gl: the OpenGL backend is chosen before mujoco is imported, EGL first."""
+"""services.tools.render.gl: the OpenGL backend is chosen before mujoco is imported, EGL first."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ import sys
 
 import pytest
 
-from services.render import gl
+from services.tools.render import gl
 
 
 def test_the_command_imports_no_mujoco_before_it_has_chosen_the_backend() -> None:
     # MuJoCo fixes its backend when first imported: the command's own modules must not import it.
-    modules = "services.render, services.render.cli, services.render.timeline, services.render.gl"
+    modules = ", ".join(f"services.tools.render{m}" for m in ("", ".cli", ".timeline", ".gl"))
     code = f"import sys, {modules}; print('mujoco' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -1,4 +1,4 @@
-"""services.render.timeline: which recorded samples each rendered picture shows."""
+"""services.tools.render.timeline: which recorded samples each rendered picture shows."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from common.errors import ConfigError
-from common.keys import Keys
-from common.messages import ArmState, CableShape, ClipTruth, MPContext, encode
-from common.record import RecordWriter
-from services.render.timeline import ARMS, Window, frames, open_run, scan, window
+from common.wire.keys import Keys
+from common.wire.messages import ArmState, CableShape, ClipTruth, MPContext, encode
+from common.wire.record import RecordWriter
+from services.tools.render.timeline import ARMS, Window, frames, open_run, scan, window
 
 CELL = "cell0"
 KEYS = Keys(CELL)

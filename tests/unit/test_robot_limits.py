@@ -8,8 +8,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from common.messages import MPCommand
 from common.setpoints import mp_command
+from common.wire.messages import MPCommand
 from sim.impedance import (
     NULLSPACE_STIFFNESS,
     ImpedanceSetpoint,

@@ -78,7 +78,7 @@ def test_a_negative_group_delay_is_refused() -> None:
 def test_a_graze_of_the_rear_wall_is_not_its_contact_a_lasting_touch_is() -> None:
     import numpy as np
 
-    from services.experiment.trials import REAR_CONTACT_HOLD_S, truth_of
+    from services.tools.experiment.trials import REAR_CONTACT_HOLD_S, truth_of
     from sim.trials import TrialRecord
 
     n = 300

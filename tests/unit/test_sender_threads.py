@@ -12,7 +12,7 @@ from contextlib import contextmanager
 import pytest
 
 from common.bus import ZENOH_SENDER_PREFIX, BusConfig, SenderThreads, ZenohBus
-from services.processes import free_port
+from services.launch.processes import free_port
 
 pytestmark = pytest.mark.skipif(
     not sys.platform.startswith("linux"), reason="Linux scheduling policies and /proc"

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from services.experiment.trials import POSES, Setting, scene_of
+from services.tools.experiment.trials import POSES, Setting, scene_of
 from sim.physics import Cell
 from sim.runner import CellRunner
 from sim.scene import SensorModel

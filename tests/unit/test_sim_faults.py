@@ -10,11 +10,11 @@ import threading
 
 from common.bus import InMemoryBus, InMemoryNetwork
 from common.faults import FaultRates
-from common.keys import Keys
-from common.messages import ArmState, ClockAck
-from services.sim_clock import LockstepBarrier
-from services.sim_server import SimServer
-from services.ticks import TickAssembler
+from common.wire.keys import Keys
+from common.wire.messages import ArmState, ClockAck
+from services.estimator.ticks import TickAssembler
+from services.sim.clock import LockstepBarrier
+from services.sim.server import SimServer
 from sim.physics import Cell
 from sim.runner import CellRunner
 from sim.scene import Scene

@@ -13,11 +13,11 @@ import pytest
 from common.bus import InMemoryBus, InMemoryNetwork
 from common.clock import ClockFollower
 from common.errors import ConfigError
-from common.keys import Keys
-from common.messages import ArmState, CableShape, Indicators
 from common.primitives import FixtureFrame, SkillParams, set_points
-from services import sim_server
-from services.sim_server import SimServer, check_clock
+from common.wire.keys import Keys
+from common.wire.messages import ArmState, CableShape, Indicators
+from services.sim import server as sim_server
+from services.sim.server import SimServer, check_clock
 from sim.physics import Cell
 from sim.runner import CellRunner
 from sim.scene import Scene

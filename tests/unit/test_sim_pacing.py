@@ -8,8 +8,8 @@ import pytest
 
 from common.bus import InMemoryBus, InMemoryNetwork
 from common.errors import ConfigError
-from common.keys import Keys
-from services.sim_server import PACINGS, SimServer
+from common.wire.keys import Keys
+from services.sim.server import PACINGS, SimServer
 from sim.physics import Cell
 from sim.runner import CellRunner
 from sim.scene import Scene

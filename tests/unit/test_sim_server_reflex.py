@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from common.bus import InMemoryBus, InMemoryNetwork, Publisher
-from common.keys import Keys
-from common.messages import ContactEvent, SimStatus
 from common.primitives import FixtureFrame, SkillParams, set_points
 from common.setpoints import armed
-from services.sim_server import SimServer
+from common.wire.keys import Keys
+from common.wire.messages import ContactEvent, SimStatus
+from services.sim.server import SimServer
 from sim.physics import Cell
 from sim.runner import CellRunner
 from sim.scene import Scene

@@ -1,4 +1,4 @@
-"""services.experiment.store and Table III's kept launches: which kept results are reused."""
+"""services.tools.experiment.store and Table III's kept launches: which kept results are reused."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 def test_a_kept_trial_is_reused_only_under_the_same_seed_and_protocol() -> None:
     from dataclasses import replace
 
-    from services.experiment.trials import Protocol, protocol_id
+    from services.tools.experiment.trials import Protocol, protocol_id
     from sim.scene import SensorModel
 
     p = Protocol()
@@ -20,8 +20,8 @@ def test_a_kept_trial_is_reused_only_under_the_same_seed_and_protocol() -> None:
 
 
 def test_resume_keeps_a_finished_table3_launch_and_runs_a_timed_out_one_again(tmp_path: Path) -> None:
-    from services.experiment.cli import kept_launch
-    from services.launch import EXIT_FIXTURE_FAILED, EXIT_TIMEOUT
+    from services.launch.cli import EXIT_FIXTURE_FAILED, EXIT_TIMEOUT
+    from services.tools.experiment.cli import kept_launch
 
     failed = {"mode": "with", "seed": 2, "exit_code": EXIT_FIXTURE_FAILED, "fixtures": [], "error": None}
     timed_out = {**failed, "exit_code": EXIT_TIMEOUT, "error": "timed out after 900 s"}

@@ -14,8 +14,8 @@ import pytest
 
 from common.bus import InMemoryBus, InMemoryNetwork
 from common.clock import ClockFollower
-from common.keys import Keys
-from common.messages import (
+from common.wire.keys import Keys
+from common.wire.messages import (
     ArmState,
     CableShape,
     ClipTruth,

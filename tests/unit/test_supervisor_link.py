@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.messages import ArmState, CableShape, ClipTruth, ContactEvent
+from common.wire.messages import ArmState, CableShape, ClipTruth, ContactEvent
 from services.core.supervisor import Attempt, Seen
 from services.supervisor import SHAPES_KEPT, FixtureResult, Link, format_table, result_json
 

@@ -17,10 +17,10 @@ import pytest
 
 from common.bus import InMemoryBus, InMemoryNetwork
 from common.frames import quat_to_mat
-from common.keys import Keys
-from common.messages import ArmState, ContactEvent, MPCommand, MPContext
 from common.primitives import ARMS
-from common.vocabulary import MP, Outcome
+from common.wire.keys import Keys
+from common.wire.messages import ArmState, ContactEvent, MPCommand, MPContext
+from common.wire.vocabulary import MP, Outcome
 from services.core.supervisor import Ranges, ResampleRule, sample, update
 from services.supervisor import DEFAULT_RANGES, RunState, Supervisor, SupervisorConfig
 from services.supervisor.link import DETECTOR

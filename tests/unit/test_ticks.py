@@ -1,4 +1,4 @@
-"""services.ticks.TickAssembler: joining both arms by tick, and starting a new stream when the sender did."""
+"""The estimator's TickAssembler: joining both arms by tick, and starting a new stream when the sender did."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from common.errors import ConfigError
-from common.messages import ArmState, MPContext
+from common.wire.messages import ArmState, MPContext
 from services.core.estimator import ContactEstimator
-from services.estimator import step
-from services.ticks import JUMP_TICKS, REWIND_TICKS, Tick, TickAssembler
+from services.estimator.node import step
+from services.estimator.ticks import JUMP_TICKS, REWIND_TICKS, Tick, TickAssembler
 
 EPOCH = 41  # a sim run
 NEXT_EPOCH = 42  # the same sim, restarted

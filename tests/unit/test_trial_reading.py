@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from common.messages import ArmState, MPContext
 from common.primitives import SkillParams
+from common.wire.messages import ArmState, MPContext
 from services.core.estimator import ContactEstimator, EstimatorConfig, Phase
-from services.experiment.trials import ATTEMPT, Setting, _feed, scene_of
-from services.ticks import TickAssembler
+from services.estimator.ticks import TickAssembler
+from services.tools.experiment.trials import ATTEMPT, Setting, _feed, scene_of
 from sim.scene import SensorModel
 from sim.script import PHASES
 from sim.trials import TrialRecord, TrialSpec, run_trial

@@ -1,5 +1,5 @@
 """The view's mapping from ClipFix messages to rerun entities, and where the view goes (services.core.view,
-services.view): no bus, no sink, no viewer."""
+services.view.node): no bus, no sink, no viewer."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from common.messages import ArmState, CableShape, ClipTruth, ContactEvent, Indicators, MPContext
+from common.wire.messages import ArmState, CableShape, ClipTruth, ContactEvent, Indicators, MPContext
 from services.core.view import (
     FORCE_ARROW_M_PER_N,
     STATE_STACK,
@@ -22,7 +22,7 @@ from services.core.view import (
     ViewModel,
     arm_chain,
 )
-from services.view import has_display, sink_plan
+from services.view.node import has_display, sink_plan
 from sim import panda
 from sim.scene import Scene
 

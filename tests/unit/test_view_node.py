@@ -1,5 +1,5 @@
 """The view process's node on an in-memory bus: what it draws of each stream, and bad samples
-counted and skipped (services.view.ViewNode); read back from the .rrd it writes."""
+counted and skipped (services.view.node.ViewNode); read back from the .rrd it writes."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import rerun as rr
 from rerun.chunk import RrdReader
 
 from common.bus import InMemoryBus, InMemoryNetwork
-from common.keys import Keys
-from common.messages import ContactEvent, encode
+from common.wire.keys import Keys
+from common.wire.messages import ContactEvent, encode
 from services.core.view import ViewModel
-from services.view import PLOT_EVERY, ViewNode
+from services.view.node import PLOT_EVERY, ViewNode
 from sim.scene import Scene
 from tests.unit.test_view import arm_state, indicators
 

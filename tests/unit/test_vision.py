@@ -11,10 +11,10 @@ import pytest
 
 from common.bus import InMemoryBus
 from common.errors import ConfigError
-from common.keys import Keys
-from common.messages import CableShape, ClockAck, encode
+from common.wire.keys import Keys
+from common.wire.messages import CableShape, ClockAck, encode
 from services.core.vision import VisionConfig, VisionFrame, VisionStub
-from services.vision import VisionNode
+from services.vision.node import VisionNode
 
 SHAPE_PERIOD_S = 0.017  # the sim's true shape: every 17 ticks of 1 ms
 N_POINTS = 13

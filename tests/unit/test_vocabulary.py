@@ -1,4 +1,4 @@
-"""common.vocabulary on the wire: a member is its string, in msgpack and in every message kind."""
+"""common.wire.vocabulary on the wire: a member is its string, in msgpack and in every message kind."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import dataclasses
 import msgpack
 import numpy as np
 
-from common import messages
-from common.messages import ContactEvent, decode, encode
-from common.vocabulary import ARMS, DETECTORS, Arm, Detector, Role, StatusLevel, TickPhase
+from common.wire import messages
+from common.wire.messages import ContactEvent, decode, encode
+from common.wire.vocabulary import ARMS, DETECTORS, Arm, Detector, Role, StatusLevel, TickPhase
 
 
 def test_msgpack_packs_a_member_as_its_plain_string() -> None:

@@ -1,0 +1,7 @@
+"""``python -m services.recorder``: the process."""
+
+import sys
+
+from services.recorder.node import main
+
+sys.exit(main())

@@ -1,0 +1,7 @@
+"""``python -m services.vision``: the process."""
+
+import sys
+
+from services.vision.node import main
+
+sys.exit(main())
