@@ -11,10 +11,10 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Iterable
-from types import TracebackType
-from typing import Any, Protocol, Self, overload
+from typing import Any, Protocol, overload
 
 from common.bus.api import Declared, Inbox, M, OnError, Publisher
+from common.closable import Closable
 from common.errors import ClipFixError, ConfigError, MessageError, QueryError
 from common.throttle import ThrottledLog
 from common.wire.messages import Message, decode, encode, max_payload_bytes
@@ -181,7 +181,7 @@ class _PlainInbox:
         self._handle.undeclare()
 
 
-class _BusBase:
+class _BusBase(Closable):
     """The typed :class:`Bus` API over an implementation's byte-level primitives."""
 
     def __init__(self, on_error: OnError | None) -> None:
@@ -399,17 +399,6 @@ class _BusBase:
             self._closed = True
         self._handles.clear()  # the session drops them all
         self._raw_close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # -- policy
     def _check_open(self) -> None:

@@ -27,7 +27,6 @@ Layout (format 1)::
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
 import os
@@ -35,20 +34,19 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
-from typing import IO, Any, NamedTuple, Self
+from typing import IO, Any, NamedTuple
 
 import msgpack
 
 from common.errors import ConfigError, RecordError
-from common.files import WriteFailed, sync_to_disk
+from common.files import sync_to_disk
 from common.wire.keys import Keys
+from common.wire.record_file import RecordFileWriter, check_magic, open_to_read
 
 logger = logging.getLogger(__name__)
 
 MAGIC = b"CFXREC1\n"
 FORMAT = 1
-_BUFFER_BYTES = 1 << 20  # file buffer of a writer [bytes]
 _READ_BYTES = 1 << 16  # bytes an Unpacker reads at a time
 # Exceptions msgpack raises for bytes that are not msgpack (FormatError, StackError
 # and ExtraData are ValueErrors, BufferFull an UnpackException; bad UTF-8 in a str
@@ -74,7 +72,7 @@ class RecordHeader:
     note: str  # free text given to the recorder
 
 
-class RecordWriter:
+class RecordWriter(RecordFileWriter):
     """Writes a recording; use as a context manager so the file is synced and closed.
 
     Records are buffered in this process until :meth:`sync` (or :meth:`close`)
@@ -102,20 +100,9 @@ class RecordWriter:
         *,
         overwrite: bool = False,
     ) -> None:
-        Keys(cell)  # checks the cell name
-        if type(note) is not str:
-            raise ConfigError("note", note, "must be a str")
-        self.path = Path(path)
-        self.records = 0
+        super().__init__(path, cell, note)
         self._packer = msgpack.Packer(use_bin_type=True)
-        try:
-            self._file: IO[bytes] | None = open(  # noqa: SIM115  # closed by close()
-                self.path, "wb" if overwrite else "xb", buffering=_BUFFER_BYTES
-            )
-        except FileExistsError:
-            raise RecordError(self.path, "already exists; refusing to overwrite it") from None
-        except OSError as exc:
-            raise RecordError(self.path, f"cannot create it ({exc.strerror or exc})") from None
+        file = self._create(overwrite)
         self.header = RecordHeader(FORMAT, cell, time.time(), note)
         header = {
             "format": self.header.format,
@@ -123,12 +110,9 @@ class RecordWriter:
             "created_unix_s": self.header.created_unix_s,
             "note": self.header.note,
         }
-        try:
-            self._file.write(MAGIC + self._packer.pack(header))
+        with self._abandoning():
+            file.write(MAGIC + self._packer.pack(header))
             self.sync()
-        except WriteFailed:
-            self._abandon()
-            raise
 
     def write(self, key: str, payload: bytes, recv_ns: int | None = None) -> None:
         """Append one sample.
@@ -143,19 +127,12 @@ class RecordWriter:
             TypeError: a value of the wrong type (the file is left unchanged).
             WriteFailed: the OS refused the bytes (disk full, an I/O error).
         """
-        if self._file is None:
-            raise RecordError(self.path, "writer is closed")
-        if recv_ns is None:
-            recv_ns = time.monotonic_ns()
-        if type(key) is not str or type(payload) is not bytes or type(recv_ns) is not int:
-            raise TypeError(
-                "write(key: str, payload: bytes, recv_ns: int), got "
-                f"({type(key).__name__}, {type(payload).__name__}, {type(recv_ns).__name__})"
-            )
+        recv_ns = self._checked_sample(key, payload, recv_ns)
+        assert self._file is not None  # _checked_sample refuses a closed writer
         try:
             self._file.write(self._packer.pack([recv_ns, key, payload]))
         except OSError as exc:
-            raise WriteFailed(f"cannot write {self.path}: {exc}") from exc
+            raise self._failed(exc) from exc
         self.records += 1
 
     def sync(self) -> None:
@@ -168,37 +145,6 @@ class RecordWriter:
         """
         if self._file is not None:
             sync_to_disk(self._file.flush, self._file, self.path)
-
-    def close(self) -> None:
-        """Sync and close; idempotent. The file is closed even if the sync fails.
-
-        Raises:
-            WriteFailed: the last records could not be written.
-        """
-        if self._file is None:
-            return
-        try:
-            self.sync()
-        finally:
-            self._abandon()
-
-    def _abandon(self) -> None:
-        """Close the file without writing what is still buffered (it could not be written)."""
-        f, self._file = self._file, None
-        if f is not None:
-            with contextlib.suppress(OSError):  # the flush failed again: the caller has the first error
-                f.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 class RecordReader:
@@ -224,30 +170,17 @@ class RecordReader:
         self.path = Path(path)
         self.records = 0
         self.truncated_bytes = 0
-        with self._open() as f:
+        with open_to_read(self.path) as f:
             self.header, self._data_offset = self._read_header(f)
 
     def __iter__(self) -> Iterator[Record]:
-        with self._open() as f:
+        with open_to_read(self.path) as f:
             self._read_header(f)  # the same checks again: the file may have been replaced
             yield from self._records(f)
 
     # -------------------------------------------------------------- private
-    def _open(self) -> IO[bytes]:
-        try:
-            return open(self.path, "rb")  # noqa: SIM115  # callers close it
-        except FileNotFoundError:
-            raise RecordError(self.path, "no such file") from None
-        except IsADirectoryError:
-            raise RecordError(self.path, "is a directory, not a recording") from None
-        except OSError as exc:
-            raise RecordError(self.path, f"cannot open it ({exc.strerror or exc})") from None
-
     def _read_header(self, f: IO[bytes]) -> tuple[RecordHeader, int]:
-        magic = f.read(len(MAGIC))
-        if magic != MAGIC:
-            what = "is empty" if not magic else f"starts with {magic!r}"
-            raise RecordError(self.path, f"not a ClipFix recording: it {what}, expected magic {MAGIC!r}")
+        check_magic(f, self.path, MAGIC, "a ClipFix recording")
         unpacker = msgpack.Unpacker(f, raw=False, read_size=_READ_BYTES)
         try:
             raw = unpacker.unpack()

@@ -10,6 +10,7 @@ from typing import Protocol
 from common.errors import RecordError
 from common.wire import record, record_mcap
 from common.wire.record import Record, RecordHeader
+from common.wire.record_file import first_bytes, starts_with
 
 
 class RecordSource(Protocol):
@@ -47,20 +48,10 @@ def open_record(path: str | os.PathLike[str]) -> RecordSource:
             bad header.
     """
     p = Path(path)
-    try:
-        with open(p, "rb") as f:
-            magic = f.read(max(len(record.MAGIC), len(record_mcap.MAGIC)))
-    except FileNotFoundError:
-        raise RecordError(p, "no such file") from None
-    except IsADirectoryError:
-        raise RecordError(p, "is a directory, not a recording") from None
-    except OSError as exc:
-        raise RecordError(p, f"cannot open it ({exc.strerror or exc})") from None
+    magic = first_bytes(p, max(len(record.MAGIC), len(record_mcap.MAGIC)))
     if magic.startswith(record_mcap.MAGIC):
         return record_mcap.McapRecordReader(p)
     if magic.startswith(record.MAGIC):
         return record.RecordReader(p)
-    what = "is empty" if not magic else f"starts with {magic!r}"
-    raise RecordError(
-        p, f"not a recording: it {what}, expected {record.MAGIC!r} (.cfxrec) or {record_mcap.MAGIC!r} (MCAP)"
-    )
+    expected = f"{record.MAGIC!r} (.cfxrec) or {record_mcap.MAGIC!r} (MCAP)"
+    raise RecordError(p, f"not a recording: it {starts_with(magic)}, expected {expected}")

@@ -25,6 +25,7 @@ from common.errors import ConfigError, RecordError
 from common.wire.keys import Keys
 from common.wire.record import FORMAT as CFXREC_FORMAT
 from common.wire.record import Record, RecordHeader
+from common.wire.record_file import check_magic, open_to_read
 from common.wire.record_mcap.wire import KEY_META, MAGIC, MCAP_FORMAT, METADATA_NAME, RAW_SCHEMA, payload_of
 
 logger = logging.getLogger("common.wire.record_mcap")
@@ -65,29 +66,16 @@ class McapRecordReader:
         self.records = 0
         self.truncated_bytes = 0
         self.finished = False
-        with self._open() as f:
+        with open_to_read(self.path) as f:
             self.header, self.clock_offset_ns = self._read_header(f)
 
     def __iter__(self) -> Iterator[Record]:
-        with self._open() as f:
+        with open_to_read(self.path) as f:
             yield from self._records(f)
 
     # -------------------------------------------------------------- private
-    def _open(self) -> IO[bytes]:
-        try:
-            return open(self.path, "rb")  # noqa: SIM115  # callers close it
-        except FileNotFoundError:
-            raise RecordError(self.path, "no such file") from None
-        except IsADirectoryError:
-            raise RecordError(self.path, "is a directory, not a recording") from None
-        except OSError as exc:
-            raise RecordError(self.path, f"cannot open it ({exc.strerror or exc})") from None
-
     def _read_header(self, f: IO[bytes]) -> tuple[RecordHeader, int]:
-        magic = f.read(len(MAGIC))
-        if magic != MAGIC:
-            what = "is empty" if not magic else f"starts with {magic!r}"
-            raise RecordError(self.path, f"not an MCAP file: it {what}, expected magic {MAGIC!r}")
+        check_magic(f, self.path, MAGIC, "an MCAP file")
         f.seek(0)
         try:
             for rec in StreamReader(f, validate_crcs=True).records:

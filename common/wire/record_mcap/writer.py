@@ -3,23 +3,20 @@
 from __future__ import annotations
 
 import base64
-import contextlib
 import json
 import os
 import time
-from pathlib import Path
-from types import TracebackType
-from typing import IO, Any, Self
+from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
-from common.errors import ConfigError, MessageError, RecordError
-from common.files import WriteFailed, sync_to_disk
+from common.errors import MessageError, RecordError
+from common.files import sync_to_disk
 from common.wire import foxglove
-from common.wire.keys import Keys
 from common.wire.messages import ArmState, CableShape, decode, message_kinds
 from common.wire.record import FORMAT as CFXREC_FORMAT
 from common.wire.record import RecordHeader
+from common.wire.record_file import RecordFileWriter
 from common.wire.record_mcap.wire import (
     ANY_JSON_SCHEMA,
     CHUNK_BYTES,
@@ -39,12 +36,11 @@ from common.wire.record_mcap.wire import (
     topic_of,
 )
 
-_BUFFER_BYTES = 1 << 20  # file buffer of a writer [bytes]
 # The kinds drawn in the 3D view (schema names).
 _VIEWED = frozenset({f"clipfix.{ArmState.KIND}", f"clipfix.{CableShape.KIND}"})
 
 
-class McapRecordWriter:
+class McapRecordWriter(RecordFileWriter):
     """Writes a recording as MCAP; the same interface as ``common.wire.record.RecordWriter``.
 
     Args:
@@ -74,11 +70,7 @@ class McapRecordWriter:
         clock_offset_ns: int | None = None,
         view: bool = True,
     ) -> None:
-        Keys(cell)
-        if type(note) is not str:
-            raise ConfigError("note", note, "must be a str")
-        self.path = Path(path)
-        self.records = 0
+        super().__init__(path, cell, note)
         self.raw_records = 0  # of them, written as base64 (not reproducible as JSON)
         self.view = view
         created = time.time() if created_unix_s is None else float(created_unix_s)
@@ -86,37 +78,26 @@ class McapRecordWriter:
             clock_offset_ns = time.time_ns() - time.monotonic_ns()
         self.clock_offset_ns = clock_offset_ns
         self.header = RecordHeader(CFXREC_FORMAT, cell, created, note)
-        try:
-            self._file: IO[bytes] | None = open(  # noqa: SIM115  # closed by close()
-                self.path, "wb" if overwrite else "xb", buffering=_BUFFER_BYTES
-            )
-        except FileExistsError:
-            raise RecordError(self.path, "already exists; refusing to overwrite it") from None
-        except OSError as exc:
-            raise RecordError(self.path, f"cannot create it ({exc.strerror or exc})") from None
-        self._mcap = Writer(self._file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        self._mcap = Writer(self._create(overwrite), chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}  # (topic, schema name) -> channel id
         self._view_last: dict[str, int] = {}  # source key -> stamp_ns of its last view message
-        try:
-            self._mcap.start(profile="", library=LIBRARY)
-            self._mcap.add_metadata(
-                METADATA_NAME,
-                {
-                    "format": str(MCAP_FORMAT),
-                    "cell": cell,
-                    "created_unix_s": repr(created),
-                    "note": note,
-                    "clock_offset_ns": str(clock_offset_ns),
-                },
-            )
+        with self._abandoning():
+            try:
+                self._mcap.start(profile="", library=LIBRARY)
+                self._mcap.add_metadata(
+                    METADATA_NAME,
+                    {
+                        "format": str(MCAP_FORMAT),
+                        "cell": cell,
+                        "created_unix_s": repr(created),
+                        "note": note,
+                        "clock_offset_ns": str(clock_offset_ns),
+                    },
+                )
+            except OSError as exc:
+                raise self._failed(exc) from exc
             self.sync()
-        except WriteFailed:
-            self._abandon()
-            raise
-        except OSError as exc:
-            self._abandon()
-            raise WriteFailed(f"cannot write {self.path}: {exc}") from exc
 
     def write(self, key: str, payload: bytes, recv_ns: int | None = None) -> None:
         """Append one sample (and, for a hand or a cable, its 3D view when due).
@@ -127,15 +108,7 @@ class McapRecordWriter:
             TypeError: a value of the wrong type (the file is left unchanged).
             WriteFailed: the OS refused the bytes (disk full, an I/O error).
         """
-        if self._file is None:
-            raise RecordError(self.path, "writer is closed")
-        if recv_ns is None:
-            recv_ns = time.monotonic_ns()
-        if type(key) is not str or type(payload) is not bytes or type(recv_ns) is not int:
-            raise TypeError(
-                "write(key: str, payload: bytes, recv_ns: int), got "
-                f"({type(key).__name__}, {type(payload).__name__}, {type(recv_ns).__name__})"
-            )
+        recv_ns = self._checked_sample(key, payload, recv_ns)
         log_ns = recv_ns + self.clock_offset_ns
         if not 0 <= log_ns < 2**64:
             raise RecordError(
@@ -155,7 +128,7 @@ class McapRecordWriter:
             if self.view and schema in _VIEWED and self._view_due(key, wire.get("stamp_ns")):
                 self._add_view(payload, log_ns)
         except OSError as exc:
-            raise WriteFailed(f"cannot write {self.path}: {exc}") from exc
+            raise self._failed(exc) from exc
 
     def sync(self) -> None:
         """End the chunk in progress, hand it to the OS and wait until it is on disk (fsync).
@@ -166,39 +139,12 @@ class McapRecordWriter:
         if self._file is not None:
             sync_to_disk(self._mcap.flush, self._file, self.path)
 
-    def close(self) -> None:
-        """Write the summary, sync and close; idempotent. The file is closed even if that fails.
-
-        Raises:
-            WriteFailed: the last records or the summary could not be written.
-        """
-        if self._file is None:
-            return
+    def _finish(self) -> None:
+        """Write the MCAP summary (the index and statistics after the records)."""
         try:
-            try:
-                self._mcap.finish()
-            except OSError as exc:
-                raise WriteFailed(f"cannot write {self.path}: {exc}") from exc
-            self.sync()
-        finally:
-            self._abandon()
-
-    def _abandon(self) -> None:
-        f, self._file = self._file, None
-        if f is not None:
-            with contextlib.suppress(OSError):
-                f.close()
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
+            self._mcap.finish()
+        except OSError as exc:
+            raise self._failed(exc) from exc
 
     # -------------------------------------------------------------- private
     def _schema_id(self, name: str) -> int:
