@@ -60,9 +60,7 @@ def refuse(prog: str, exc: Exception) -> int:
 
 # The collector of a 1 kHz process: what start-up made is frozen, and the young
 # generation is collected every 50 000 allocations instead of every 700, so a
-# collection pass seldom lands inside a tick. Measured on the estimator
-# (callback latency after the sim's tick, p99, two 8 s runs each): 2.1 and 2.7
-# ms with Python's thresholds, 1.8 and 2.0 ms with these.
+# collection pass seldom lands inside a tick (docs/performance.md).
 GC_THRESHOLDS = (50_000, 50, 100)
 
 
@@ -81,13 +79,10 @@ def run_in_background(increment: int = BACKGROUND_NICE) -> None:
     project's machines): the scheduler first shares a core among the groups,
     and nice orders only the threads within one. ``services.launch.processes.spawn``
     starts each ClipFix process in a session of its own, so a niced supervisor
-    still weighed as much as the estimator. A process that leads its own
+    would still weigh as much as the estimator. A process that leads its own
     session therefore lowers its group too: that group holds only it and its
     children. A process started from a shell leaves the shell's group alone.
-    Measured, ``clipfix-bench system --runs 8``, two runs each (42
-    reactions; the two pairs ten minutes apart): with nice alone reaction p90
-    2.31 ms, 6 above 2 ms; with the supervisor's group lowered as well p90
-    1.55 ms, 3 above 2 ms.
+    What it gains: docs/performance.md.
     """
     log = logging.getLogger("clipfix")
     try:
@@ -144,10 +139,10 @@ def _leads_own_session() -> bool:
 # The slice a 1 kHz process asks Linux's scheduler for [us]. Linux's EEVDF
 # scheduler lets a woken thread interrupt a running one before the latter's
 # slice is over when the woken one asked for a shorter slice (Linux 6.12 on;
-# older kernels refuse or ignore the request, and the process runs on). The
-# default slice is 1.4 ms on this 2-CPU VM: a zenoh thread woken with a sample
-# could wait that long behind a busy supervisor or reader. 100 us is the
-# shortest the kernel grants.
+# older kernels refuse or ignore the request, and the process runs on). With
+# the default slice, a zenoh thread woken with a sample could wait a whole
+# slice behind a busy supervisor or reader. 100 us is the shortest the kernel
+# grants.
 SHORT_SLICE_US = 100
 SLICE_US_RANGE = (100, 100_000)  # what Linux accepts (it clamps to this)
 # sched_setattr / sched_getattr, by machine: Python has no binding for them.
@@ -203,9 +198,7 @@ def request_short_slice(us: int = SHORT_SLICE_US) -> bool:
 
     Call it before the bus opens, so zenoh's threads (which take the samples
     in and send the events out) inherit it. It needs no privileges: it asks to
-    run shorter, not more. Measured with ``clipfix-bench system --runs 8``,
-    three interleaved repetitions each (63 reactions): reaction p90 2.31 ->
-    1.53 ms, above 2 ms 10 -> 2.
+    run shorter, not more. What it gains: docs/performance.md.
     Returns whether the kernel took it; a refusal (an old kernel, another OS)
     is logged, and the process runs on with the default slice.
 
@@ -266,13 +259,12 @@ class CpuLatencyRequest:
 
     A sample sent to a process whose CPU is idle waits for that CPU to wake;
     on a virtual machine a halted virtual CPU wakes through the host, tens to
-    hundreds of microseconds. With 0, idle CPUs poll instead. Measured on the
-    2-CPU VM (``clipfix-bench system``, 63 reactions each): the estimator's
-    detection p50 0.48 -> 0.33 ms, switches in the very next tick 16 -> 46.
-    The cost: an idle CPU keeps spinning (on a VM, its host core stays busy).
-    The kernel drops the request when the file closes, also when the process
-    dies. Refused (not root, no such file, another OS): logged, and the
-    process runs on, as libfranka's ``RealtimeConfig::kIgnore`` would.
+    hundreds of microseconds. With 0, idle CPUs poll instead, and no sample
+    waits for a wake-up (docs/performance.md). The cost: an idle CPU keeps
+    spinning (on a VM, its host core stays busy). The kernel drops the request
+    when the file closes, also when the process dies. Refused (not root, no
+    such file, another OS): logged, and the process runs on, as libfranka's
+    ``RealtimeConfig::kIgnore`` would.
 
     Raises:
         ConfigError: ``us`` is not an int within [-1, ``CPU_LATENCY_US_MAX``].

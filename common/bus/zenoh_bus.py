@@ -116,9 +116,8 @@ class ZenohBus(_BusBase):
 
         handler: Any = on_sample
         if inline:
-            # zenoh-python's unstable indirect=False: the network thread runs the callback.
-            # Measured, sim + estimator + a reader: the estimator's callback 0.41-0.42 ms
-            # after the sim's tick ended instead of 0.47-0.50 (p50), p99 1.4-2.0 vs 2.4-2.5.
+            # zenoh-python's unstable indirect=False: the network thread runs the callback,
+            # which saves a thread switch per sample (docs/performance.md).
             try:
                 handler = zenoh.handlers.Callback(on_sample, indirect=False)
             except TypeError:  # a zenoh without it: the callback runs on its own thread

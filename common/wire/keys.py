@@ -122,8 +122,8 @@ class Keys:
         return self._key("estimator", "reflex", _segment("detector", detector))
 
     def estimator_events(self) -> str:
-        """Contact events of every detector (wildcard; ``**`` also matches the one
-        events key of recordings made before the keys were split by detector)."""
+        """Contact events of every detector (wildcard; ``**`` also matches a bare
+        ``estimator/events`` key without a detector segment, as older recordings hold)."""
         return self._key("estimator", "events", "**")
 
     def estimator_status(self) -> str:
