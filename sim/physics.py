@@ -18,13 +18,13 @@ import mujoco
 import numpy as np
 
 from sim import panda
-from sim.clips import ENV_CONAFFINITY, ENV_CONTYPE, clip_body_xml, env_default_xml
+
+# The cable's collision bits and the frame helpers moved to sim.model with the
+# model building; they stay importable from here.
+from sim.model import CABLE_CONAFFINITY, CABLE_CONTYPE, cell_spec, quat_wxyz, yaw_matrix  # noqa: F401
 from sim.scene import Fixture, Scene
 from sim.sensor import WrenchEstimator
 
-# Collision bits of the cable: it touches environment geoms only.
-CABLE_CONTYPE = 4
-CABLE_CONAFFINITY = 1
 # Grasp: the cable's first two vertices at each end are held, so the hand
 # holds the end tangent as a real gripper does.
 GRASP_VERTICES = 2
@@ -52,17 +52,6 @@ _INTERNAL_CONSTRAINTS = (
 _INTERNAL_LO, _INTERNAL_HI = min(_INTERNAL_CONSTRAINTS), max(_INTERNAL_CONSTRAINTS)
 _FRICTION_DOF = int(mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF)
 assert set(range(_INTERNAL_LO, _INTERNAL_HI + 1)) == set(_INTERNAL_CONSTRAINTS)
-
-
-def yaw_matrix(yaw_rad: float) -> np.ndarray:
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def quat_wxyz(rot: np.ndarray) -> np.ndarray:
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(rot).reshape(9))
-    return q
 
 
 @dataclass(frozen=True)
@@ -180,7 +169,8 @@ class Cell:
             a.name: panda.PandaArm(f"{a.name}_", a.base_xyz_m, math.radians(a.base_yaw_deg))
             for a in scene.arms
         }
-        self.model = mujoco.MjModel.from_xml_string(self._xml(arms))
+        grasps = {n: self._held_vertices(n, self._start_vertex(n)) for n in ("left", "right")}
+        self.model = cell_spec(scene, self.frames, arms, grasps).compile()
         self.data = mujoco.MjData(self.model)
         self.arms = {n: _Arm(self.model, a, n) for n, a in arms.items()}
         for a in self.arms.values():
@@ -216,71 +206,6 @@ class Cell:
         b = self.scene.board
         z = b.top_z_m + f.spec.opening_height_m + f.dz_m
         return FixtureFrame(f, np.array([f.xy_m[0], f.xy_m[1], z]), yaw_matrix(f.yaw_rad))
-
-    def _xml(self, arms: dict[str, panda.PandaArm]) -> str:
-        sc = self.scene
-        b = sc.board
-        cab = sc.cable.cable
-        start = self.frames[sc.cable.start_fixture]
-        # The held segment is centred on the clip; the tail runs on behind the follower.
-        side = 1.0 if sc.cable.master == "right" else -1.0
-        offset = side * (sc.cable.span_m - sc.cable.length_m) / 2 + sc.cable.grasp_offset_m
-        c_pos = (
-            start.pos_m
-            - start.fixture.dz_m * np.array([0, 0, 1.0])
-            + start.rot[:, 1] * (-sc.cable.approach_m)
-            + start.rot[:, 0] * offset
-        )
-        c_quat = quat_wxyz(start.rot)
-        n = sc.cable.segments
-        spacing = sc.cable.spacing_m
-        clips = "".join(
-            clip_body_xml(fr.fixture.name, fr.fixture.spec, tuple(fr.pos_m), fr.fixture.yaw_rad)
-            for fr in self.frames.values()
-        )
-        eqs = []
-        for name in ("left", "right"):
-            for i, v in enumerate(self._held_vertices(name, self._start_vertex(name))):
-                eqs.append(
-                    f'<connect name="{name}_grasp_{i}" body1="cable_{v}" body2="{arms[name].grasp_body}" '
-                    f'anchor="0 0 0" solref="0.002 1"/>'
-                )
-        bx, by = b.center_xy_m
-        hx, hy = b.half_size_xy_m
-        # EI = E pi r^4 / 4 comes from young; damping keeps the discrete rod quiet.
-        # The edges are near-hard equality constraints (solimp 0.999): MuJoCo's
-        # default impedance scales a constraint's stiffness with the light
-        # vertices' mass, and the cable stretched by 20-60 % under the 20 N
-        # push; with these it stretches ~1.7 % (a jacketed cable, < 1 %).
-        return f"""<mujoco model="clipfix_cell">
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="{sc.timestep_s}" integrator="discrete" gravity="0 0 -9.81"/>
-  <default>{env_default_xml()}</default>
-  <worldbody>
-    <light name="top" pos="0.5 0 1.5" dir="0 0 -1"/>
-    <geom name="floor" type="plane" size="2 2 0.1" contype="{ENV_CONTYPE}" conaffinity="{ENV_CONAFFINITY}"/>
-    <geom name="board" class="clipfix_env" type="box" size="{hx} {hy} {b.thickness_m / 2}"
-          pos="{bx} {by} {b.top_z_m - b.thickness_m / 2}" rgba="0.55 0.45 0.3 1"/>
-    {"".join(a.body_xml() for a in arms.values())}
-    {clips}
-    <flexcomp name="cable" type="grid" dim="1" count="{n + 1} 1 1"
-              spacing="{spacing:.6g} {spacing:.6g} {spacing:.6g}"
-              pos="{c_pos[0]:.6g} {c_pos[1]:.6g} {c_pos[2]:.6g}"
-              quat="{c_quat[0]:.9g} {c_quat[1]:.9g} {c_quat[2]:.9g} {c_quat[3]:.9g}"
-              radius="{cab.radius_m}" mass="{cab.mass_per_m_kg * sc.cable.length_m:.6g}" rgba="0.9 0.3 0.1 1">
-      <contact condim="3" contype="{CABLE_CONTYPE}" conaffinity="{CABLE_CONAFFINITY}" selfcollide="none"
-               friction="0.3" solref="0.004 1"/>
-      <edge equality="true" solref="0.002 1" solimp="0.999 0.9999 0.001"/>
-      <elasticity young="{cab.young_pa}" poisson="0.3" damping="0.002"/>
-    </flexcomp>
-  </worldbody>
-  <equality>
-    {"".join(eqs)}
-  </equality>
-  <actuator>
-    {"".join(a.actuator_xml() for a in arms.values())}
-  </actuator>
-</mujoco>"""
 
     def _start_vertex(self, arm: str) -> int:
         """The vertex ``arm`` holds at the start: the master its end, the follower span_m from it."""
