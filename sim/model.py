@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Protocol
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -27,15 +27,18 @@ CABLE_CONTYPE = 4
 CABLE_CONAFFINITY = 1
 
 
-class FramePose(Protocol):
-    """Where a fixture's throat is in the world (``sim.physics.FixtureFrame``)."""
+@dataclass(frozen=True)
+class FixtureFrame:
+    """A fixture's object frame in the world, as built (``dz_m`` included)."""
+
+    fixture: Fixture
+    pos_m: np.ndarray  # (3,) throat centre, world
+    rot: np.ndarray  # (3, 3) columns x (cable), y (insertion), z (opening)
 
     @property
-    def fixture(self) -> Fixture: ...
-    @property
-    def pos_m(self) -> np.ndarray: ...
-    @property
-    def rot(self) -> np.ndarray: ...
+    def design_pos_m(self) -> np.ndarray:
+        """Where the throat would be on a flat board (δz = 0): what vision sees."""
+        return self.pos_m - np.array([0.0, 0.0, self.fixture.dz_m])
 
 
 def yaw_matrix(yaw_rad: float) -> np.ndarray:
@@ -54,7 +57,7 @@ def _g(x: float, digits: int = 6) -> float:
     return float(f"{x:.{digits}g}")
 
 
-def cable_pose(scene: Scene, start: FramePose) -> tuple[np.ndarray, np.ndarray]:
+def cable_pose(scene: Scene, start: FixtureFrame) -> tuple[np.ndarray, np.ndarray]:
     """Centre (3,) and orientation quaternion (4,) of the straight cable at the start.
 
     The held segment is centred on the start clip; the tail runs on behind the follower.
@@ -73,7 +76,7 @@ def cable_pose(scene: Scene, start: FramePose) -> tuple[np.ndarray, np.ndarray]:
 
 def cell_spec(
     scene: Scene,
-    frames: Mapping[str, FramePose],
+    frames: Mapping[str, FixtureFrame],
     arms: Mapping[str, panda.PandaArm],
     grasps: Mapping[str, Sequence[int]],
 ) -> mujoco.MjSpec:
@@ -138,7 +141,7 @@ def cell_spec(
     return spec
 
 
-def _add_cable(spec: mujoco.MjSpec, sc: Scene, start: FramePose) -> None:
+def _add_cable(spec: mujoco.MjSpec, sc: Scene, start: FixtureFrame) -> None:
     """The cable: a 1D flex of ``segments`` edges, straight along the start clip's x."""
     cab = sc.cable.cable
     pos, quat = cable_pose(sc, start)
