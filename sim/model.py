@@ -1,7 +1,7 @@
 """The cell's MjModel, built with ``mujoco.MjSpec`` (MuJoCo's model-editing API).
 
-One world: the floor, the harness board, two Panda arms (``sim.panda.add_arm``), the
-clip fixtures (``sim.clips.add_clip_body``), and a 1D flex cable (``make_flex``, the
+One world: the floor, the harness board, two Panda arms (``sim.panda_spec.add_arm``), the
+clip fixtures (``sim.clips_spec.add_clip_body``), and a 1D flex cable (``make_flex``, the
 spec's ``<flexcomp>``) whose ends are held by ``connect`` equalities. Elements are
 added in the order the former MJCF text listed them, so bodies, geoms, joints and
 equalities keep their indices, and the numbers the text rounded (the cable's
@@ -18,8 +18,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim import panda
-from sim.clips import ENV_CONAFFINITY, ENV_CONTYPE, add_clip_body, add_env_default
+from sim import panda, panda_spec
+from sim.clips import ENV_CONAFFINITY, ENV_CONTYPE
+from sim.clips_spec import add_clip_body, add_env_default
 from sim.scene import Fixture, Scene
 
 # Collision bits of the cable: it touches environment geoms only.
@@ -118,7 +119,7 @@ def cell_spec(
         rgba=[0.55, 0.45, 0.3, 1.0],
     )
     for arm in arms.values():
-        panda.add_arm(world, arm)
+        panda_spec.add_arm(world, arm)
     for fr in frames.values():
         f = fr.fixture
         add_clip_body(world, env, f.name, f.spec, (fr.pos_m[0], fr.pos_m[1], fr.pos_m[2]), f.yaw_rad)
@@ -137,7 +138,7 @@ def cell_spec(
             eq.data[:3] = 0.0  # the anchor, in the vertex body (a spec's default data is not 0)
     _add_cable(spec, sc, frames[sc.cable.start_fixture])
     for arm in arms.values():
-        panda.add_actuators(spec, arm)
+        panda_spec.add_actuators(spec, arm)
     return spec
 
 

@@ -1,11 +1,12 @@
 """The MuJoCo world of the cell and its named getters: arms, cable, clips, ground truth.
 
-``Cell`` compiles the scene into one MjModel (two Panda arms, a harness board
-with clip fixtures, a 1D flexcomp cable held by both hands with ``connect``
-equalities), places the hands on the cable ends by inverse kinematics, and
+``Cell`` compiles the scene into one MjModel (``sim.model``: two Panda arms, a
+harness board with clip fixtures, a 1D flex cable held by both hands with
+``connect`` equalities), places the hands on the cable ends by inverse kinematics, and
 exposes what a Franka's 1 kHz loop would see: joint state, EE pose and twist,
 Jacobian, the gravity/Coriolis torques, and the external wrench *estimated from
-joint torques* with noise and a model error under acceleration.
+joint torques* with noise and a model error under acceleration. The clips'
+ground truth (evaluation only) is ``sim.truth``'s.
 """
 
 from __future__ import annotations

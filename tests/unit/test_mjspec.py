@@ -17,8 +17,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim import panda
-from sim.clips import CLIP_CATALOGUE, add_clip_body, add_env_default, clip_body_xml, env_default_xml
+from sim import panda, panda_spec
+from sim.clips import CLIP_CATALOGUE, clip_body_xml, env_default_xml
+from sim.clips_spec import add_clip_body, add_env_default
 from sim.model import cell_spec
 from sim.physics import Cell
 from sim.scene import Scene, load_scene, scene_from_dict
@@ -157,7 +158,7 @@ def test_standalone_arms_from_the_spec_equal_the_mjcf_text() -> None:
         panda.PandaArm("right_", (0.1, 0.35, 0.02), -2.5),
     ]
     want = mujoco.MjModel.from_xml_string(panda.standalone_xml(arms))
-    got = panda.standalone_spec(arms).compile()
+    got = panda_spec.standalone_spec(arms).compile()
     assert_same_model(got, want)
 
 
