@@ -1,8 +1,13 @@
 """The contact estimator's pure core: CEI, CCI, the paper's baselines and CUSUM, one sample at a time.
 
 No zenoh, msgpack or MuJoCo here, and no numpy in the per-sample path: at 1 kHz
-the cost of a numpy call on a scalar (~1 us) would dominate. Every sample costs
+the fixed cost of a numpy call on a scalar would dominate. Every sample costs
 the same constant work and no buffer grows with the length of a run.
+
+This module runs the detectors over a tick; its parts live beside it and are
+re-exported from here: the parameters and phases in ``estimator_config``, the
+smoothing and running statistics in ``running_stats``, the z-score test, CUSUM
+and the contact-state sequence in ``change_tests``.
 
 Signals (per tick, both arms summed along the active fixture's insertion axis y):
 ``f_c_raw`` from ``O_F_ext_hat_K`` (the clip's resistance is positive) and the
@@ -22,10 +27,10 @@ How the indicators are taken from sampled, noisy data
   contact MP ``f_c`` is counted from its value at the MP's first tick (the
   *tare* ``f_c0``, the smoothed force of the window before the push): the
   paper's CEI assumes ``f_c ~ 0`` before contact, but the arms' estimate
-  carries an offset (a real Franka's ``O_F_ext_hat_K`` drifts by a few N, and
-  on the route the cable's pull from the clip fixed last reads as +-1.2 N
-  along y). An offset of ``E`` times the first millisecond's smoothed push
-  (~1 N) set the CEI above ``E`` before the hands had moved.
+  carries an offset (a real Franka's ``O_F_ext_hat_K`` drifts, and on the
+  route the cable's pull from the clip fixed last shows along y): an offset of
+  ``E`` times the first millisecond's smoothed push would set the CEI above
+  ``E`` before the hands moved.
 - **CCI** ``rho_c = d f_c / d f_push`` as a difference quotient over a stride of
   ``stride_s`` (default: one window) of the *smoothed* force and the applied
   push: the noise of a 1 ms difference would swamp the quotient. A quotient is
@@ -80,214 +85,37 @@ over, e.g. on a sim restart) restarts everything, as a fresh core would
 (counted in ``restarts``). So does a non-finite value met in the inputs or in
 what a tick computed (counted in ``nonfinite``; e.g. finite but huge forces
 whose running sums overflow): that tick returns a neutral output, all zeros,
-and the next tick starts afresh. Without it one such sample left the running
-sums inf or NaN for good. The check is one sum of the tick's results: constant
+and the next tick starts afresh: without it one such sample would leave the
+running sums inf or NaN for good. The check is one sum of the tick's results: constant
 and small.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
-from enum import IntEnum
 from typing import NamedTuple
 
-from common.errors import ConfigError
 from common.wire.vocabulary import DETECTOR_NAMES as DETECTORS
+from services.core.change_tests import ContactSequence, Cusum, ZTest
+from services.core.estimator_config import EstimatorConfig, Phase
+from services.core.running_stats import Bartlett, RunningMean, Welford
+
+__all__ = [
+    "CCI",
+    "CUSUM",
+    "DETECTORS",
+    "DFDT",
+    "FC",
+    "Bartlett",
+    "ContactEstimator",
+    "EstimatorConfig",
+    "Output",
+    "Phase",
+    "RunningMean",
+    "Welford",
+]
 
 CCI, FC, DFDT, CUSUM = range(4)
-
-
-class Phase(IntEnum):
-    """How a tick is read: only the contact and insertion MPs decide anything."""
-
-    OTHER = 0
-    CONTACT = 1
-    PAUSE = 2
-    INSERTION = 3
-
-    @staticmethod
-    def of_mp(mp_name: str) -> Phase:
-        return _PHASE_OF_MP.get(mp_name, Phase.OTHER)
-
-
-_PHASE_OF_MP = {"contact": Phase.CONTACT, "pause": Phase.PAUSE, "insertion": Phase.INSERTION}
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """Parameters of the estimator (the paper's where it gives them).
-
-    Attributes:
-        dt_s: sample period [s].
-        window_s: Bartlett window length [s] (paper: 50 ms).
-        E: CEI establishment threshold (paper: 0.75).
-        Z: z-score of the change tests (paper: 2.807, the 99.5 % interval).
-        stride_s: difference stride of the CCI and rate quotients [s].
-        min_dpush_n: least push rise over the stride for a valid CCI [N].
-        min_push_n: push below which the CEI is 0 and no test is armed [N].
-        loading_min_rho: the insertion tests arm once the clip loads again:
-            rho_c at least this for ``quasi_static_s`` (no more unloading).
-        warmup_s: valid samples before the test is armed at MP start [s].
-        rearm_s: how long the tests pause after a transition [s]; a change stays in
-            the stride quotient for a window plus a stride (100 ms).
-        quasi_static_s: how long the quasi-static condition must hold [s].
-        sigma_floor_cci: least sigma of the CCI test [-]: the smallest change
-            flagged is a drop of the force gain rho_c ~ 1 by Z * 0.3 (84 %).
-        sigma_floor_dfdt: least sigma of the rate test [N/s], the same share of
-            the nominal rate F_push / T_push ~ 6.7 N/s.
-        F_c_n: threshold of the constant-force baseline [N].
-        cusum_k: CUSUM allowance [sigma].
-        cusum_h: CUSUM decision interval [sigma].
-        max_transitions: longest contact-state sequence kept per attempt.
-    """
-
-    dt_s: float = 0.001
-    window_s: float = 0.050
-    E: float = 0.75
-    Z: float = 2.807
-    stride_s: float = 0.050
-    min_dpush_n: float = 0.15
-    min_push_n: float = 1.0
-    loading_min_rho: float = 0.0
-    warmup_s: float = 0.050
-    rearm_s: float = 0.100
-    quasi_static_s: float = 0.050
-    sigma_floor_cci: float = 0.3
-    sigma_floor_dfdt: float = 2.0
-    F_c_n: float = 3.0
-    cusum_k: float = 2.0
-    cusum_h: float = 20.0
-    max_transitions: int = 16
-
-    def __post_init__(self) -> None:
-        rules: dict[str, tuple[float, float, str]] = {
-            "dt_s": (1e-5, 0.1, "[1e-05, 0.1] s"),
-            "window_s": (0.0, 2.0, "(0, 2] s and at least one sample"),
-            "E": (0.0, 10.0, "(0, 10]"),
-            "Z": (0.0, 20.0, "(0, 20]"),
-            "stride_s": (0.0, 2.0, "(0, 2] s and at least one sample"),
-            "min_dpush_n": (0.0, 10.0, "(0, 10] N"),
-            "min_push_n": (0.0, 40.0, "(0, 40] N"),
-            "loading_min_rho": (-10.0, 10.0, "(-10, 10]"),
-            "warmup_s": (-1.0, 10.0, "[0, 10] s"),
-            "rearm_s": (-1.0, 10.0, "[0, 10] s"),
-            "quasi_static_s": (-1.0, 10.0, "[0, 10] s"),
-            "sigma_floor_cci": (0.0, 100.0, "(0, 100]"),
-            "sigma_floor_dfdt": (0.0, 1e4, "(0, 1e4] N/s"),
-            "F_c_n": (0.0, 40.0, "(0, 40] N"),
-            "cusum_k": (-1.0, 10.0, "[0, 10] sigma"),
-            "cusum_h": (0.0, 1000.0, "(0, 1000] sigma"),
-        }
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if f.name == "max_transitions":
-                if type(v) is not int or not 3 <= v <= 1000:
-                    raise ConfigError(f.name, v, "must be an integer within [3, 1000]")
-                continue
-            lo, hi, text = rules[f.name]
-            ok = type(v) in (int, float) and math.isfinite(v) and lo < v <= hi
-            if f.name in ("warmup_s", "rearm_s", "quasi_static_s", "cusum_k"):
-                ok = ok and v >= 0.0
-            if not ok:
-                raise ConfigError(f.name, v, f"must be within {text}")
-        for name in ("window_s", "stride_s"):
-            if round(getattr(self, name) / self.dt_s) < 1:
-                raise ConfigError(name, getattr(self, name), f"must be at least one sample of {self.dt_s} s")
-
-    def samples(self, seconds: float) -> int:
-        return max(0, round(seconds / self.dt_s))
-
-
-class RunningMean:
-    """Mean of the last ``n`` samples, O(1), Neumaier-compensated."""
-
-    __slots__ = ("_buf", "_i", "_n", "_sum", "_comp")
-
-    def __init__(self, n: int) -> None:
-        self._n = n
-        self._buf = [0.0] * n
-        self._i = 0
-        self._sum = 0.0
-        self._comp = 0.0
-
-    def fill(self, x: float) -> None:
-        self._buf = [x] * self._n
-        self._sum = x * self._n
-        self._comp = 0.0
-        self._i = 0
-
-    def push(self, x: float) -> float:
-        buf = self._buf
-        i = self._i
-        d = x - buf[i]
-        buf[i] = x
-        self._i = i + 1 if i + 1 < self._n else 0
-        # Neumaier: keep the rounding error of s + d in comp.
-        s = self._sum
-        t = s + d
-        if abs(s) >= abs(d):
-            self._comp += (s - t) + d
-        else:
-            self._comp += (d - t) + s
-        self._sum = t
-        return (t + self._comp) / self._n
-
-
-class Bartlett:
-    """Causal Bartlett (triangular) smoother of ``n`` samples as two cascaded running means.
-
-    The two means are inlined here (the per-sample path); ``RunningMean`` is the
-    same arithmetic, kept as the readable building block and for tests.
-    """
-
-    __slots__ = ("a", "b", "_m1", "_m2", "_started")
-
-    def __init__(self, n: int) -> None:
-        if n < 1:
-            raise ConfigError("window", n, "must be at least 1 sample")
-        self.a = (n + 1) // 2
-        self.b = n + 1 - self.a
-        self._m1 = RunningMean(self.a)
-        self._m2 = RunningMean(self.b)
-        self._started = False
-
-    def push(self, x: float) -> float:
-        if not self._started:
-            self._m1.fill(x)
-            self._m2.fill(x)
-            self._started = True
-        return self._m2.push(self._m1.push(x))
-
-    def reset(self) -> None:
-        self._started = False
-
-
-class Welford:
-    """Cumulative mean and standard deviation, O(1) per sample."""
-
-    __slots__ = ("n", "mean", "_m2")
-
-    def __init__(self) -> None:
-        self.n = 0
-        self.mean = 0.0
-        self._m2 = 0.0
-
-    def push(self, x: float) -> None:
-        self.n += 1
-        d = x - self.mean
-        self.mean += d / self.n
-        self._m2 += d * (x - self.mean)
-
-    @property
-    def std(self) -> float:
-        # Population standard deviation of the samples so far.
-        return math.sqrt(self._m2 / self.n) if self.n > 1 else 0.0
-
-    def reset(self) -> None:
-        self.n = 0
-        self.mean = 0.0
-        self._m2 = 0.0
 
 
 class Output(NamedTuple):
@@ -307,97 +135,6 @@ class Output(NamedTuple):
 
 
 _NEUTRAL = Output(0.0, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0, 0.0, (0, 0, 0, 0), ())
-
-
-class _Sequence:
-    """One detector's contact-state sequence of the current attempt (bounded)."""
-
-    __slots__ = ("zeta", "t_ns", "_max", "overflow")
-
-    def __init__(self, max_len: int) -> None:
-        self._max = max_len
-        self.zeta: list[int] = [0]
-        self.t_ns: list[int] = [0]
-        self.overflow = 0
-
-    def restart(self, t_ns: int) -> None:
-        self.zeta = [0]
-        self.t_ns = [t_ns]
-        self.overflow = 0
-
-    def append(self, state: int, t_ns: int) -> None:
-        # A full sequence keeps its first entries (still alternating) and counts
-        # the rest; the current state is tracked apart (ContactEstimator._state).
-        if len(self.zeta) < self._max:
-            self.zeta.append(state)
-            self.t_ns.append(t_ns)
-        else:
-            self.overflow += 1
-
-
-class _ZTest:
-    """Z-score change test of one signal with restarts, warm-up and a sigma floor."""
-
-    __slots__ = ("stats", "floor", "_need", "seen", "frozen", "_change")
-
-    def __init__(self, floor: float) -> None:
-        self.stats = Welford()
-        self.floor = floor
-        self._need = 0
-        self.seen = 0
-        self.frozen = 0
-        self._change = 0  # the side of the band the last transition left by: -1 below, +1 above
-
-    def restart(self, need: int) -> None:
-        self.stats.reset()
-        self._need = need
-        self.seen = 0
-        self.frozen = 0
-        self._change = 0
-
-    def freeze(self, n: int, change: int) -> None:
-        """Neither test nor learn from the next ``n`` samples, nor after them while
-        the samples stay beyond the band on the side of ``change`` (-1 a drop, +1 a rise).
-
-        The detection comes at the start of a change, and a change that takes
-        a while (a snap's force falls over 20-40 ms) stays in the quotient for
-        longer than ``n``: learnt, its extreme samples widened sigma several
-        times over and hid the re-establishment that followed.
-        """
-        self.frozen = n
-        self._change = change
-
-    def sigma(self) -> float:
-        sigma = self.stats.std
-        return sigma if sigma >= self.floor else self.floor
-
-    def skip(self, x: float, z: float) -> bool:
-        """Whether ``x`` falls in a freeze (and is neither tested nor learnt)."""
-        if not self.frozen:
-            return False
-        self.frozen -= 1
-        if not self.frozen and self.stats.n > 1:
-            band = z * self.sigma()
-            mean = self.stats.mean
-            if self._change < 0 and x < mean - band:
-                self.frozen = 1  # the drop is still in the quotient
-        return True
-
-    def step(self, x: float, state: int, z: float) -> int:
-        """Test x against the samples before it, then add it; -1 detach, +1 re-establish."""
-        if self.skip(x, z):
-            return 0
-        st = self.stats
-        verdict = 0
-        if self.seen >= self._need and st.n > 1:
-            sigma = self.sigma()
-            if state == 1 and x < st.mean - z * sigma:
-                verdict = -1
-            elif state == 0 and x > st.mean + z * sigma:
-                verdict = 1
-        st.push(x)
-        self.seen += 1
-        return verdict
 
 
 class ContactEstimator:
@@ -430,15 +167,13 @@ class ContactEstimator:
         self._hist_n = 0
         self._warm = c.samples(c.warmup_s)
         self._rearm = c.samples(c.rearm_s)
-        self._cci = _ZTest(c.sigma_floor_cci)
-        self._dfdt = _ZTest(c.sigma_floor_dfdt)
-        self._cusum = _ZTest(c.sigma_floor_cci)  # its own statistics of rho_c
-        self._gp = 0.0
-        self._gm = 0.0
+        self._cci = ZTest(c.sigma_floor_cci)
+        self._dfdt = ZTest(c.sigma_floor_dfdt)
+        self._cusum = Cusum(c.sigma_floor_cci, c.cusum_k, c.cusum_h)  # its own statistics of rho_c
         self._fc_armed = False
         self._quasi_static = False
         self._f_c0 = 0.0  # the contact MP's tare: f_c at its first tick
-        self.seqs = [_Sequence(c.max_transitions) for _ in DETECTORS]
+        self.seqs = [ContactSequence(c.max_transitions) for _ in DETECTORS]
         self._state = [0, 0, 0, 0]  # last entry of each detector's zeta (mirrors seqs)
         self.mp_id: int | None = None
         self.attempt: int | None = None
@@ -529,11 +264,9 @@ class ContactEstimator:
         state = self._state
         if phase == Phase.CONTACT:
             if state[CCI] == 0 and rho_e > c.E:
-                for d, s in enumerate(seqs):
+                for d in range(len(seqs)):
                     if state[d] == 0:
-                        s.append(1, t_ns)
-                        state[d] = 1
-                        events.append((d, 1))
+                        self._transition(d, 1, t_ns, events)
         elif phase == Phase.INSERTION and len(seqs[CCI].zeta) > 1:
             # Changes are tested only once contact was established: a missed
             # contact stays [0] whatever the push does next.
@@ -570,8 +303,8 @@ class ContactEstimator:
             + st.mean
             + sigma
             + self._dfdt.stats._m2
-            + self._gp
-            + self._gm
+            + self._cusum.gp
+            + self._cusum.gm
         ):
             return self._nonfinite()
         return Output(
@@ -599,44 +332,24 @@ class ContactEstimator:
         self._cci.restart(need)
         self._dfdt.restart(need)
         self._cusum.restart(need)
-        self._gp = 0.0
-        self._gm = 0.0
 
-    def _step_ztest(self, d: int, test: _ZTest, x: float, t_ns: int, events: list[tuple[int, int]]) -> None:
+    def _transition(self, d: int, new: int, t_ns: int, events: list[tuple[int, int]]) -> None:
+        """Detector ``d`` enters state ``new`` at ``t_ns``: its zeta, its state, this tick's events."""
+        self.seqs[d].append(new, t_ns)
+        self._state[d] = new
+        events.append((d, new))
+
+    def _step_ztest(self, d: int, test: ZTest, x: float, t_ns: int, events: list[tuple[int, int]]) -> None:
         verdict = test.step(x, self._state[d], self.config.Z)
         if verdict:
-            new = 1 if verdict > 0 else 0
-            self.seqs[d].append(new, t_ns)
-            self._state[d] = new
-            events.append((d, new))
+            self._transition(d, 1 if verdict > 0 else 0, t_ns, events)
             test.freeze(self._rearm, verdict)
 
     def _step_cusum(self, x: float, t_ns: int, events: list[tuple[int, int]]) -> None:
-        test = self._cusum
-        st = test.stats
-        state = self._state[CUSUM]
-        c = self.config
-        fired = 0
-        if test.skip(x, c.Z):
-            return
-        if test.seen >= test._need and st.n > 1:
-            z = (x - st.mean) / test.sigma()
-            self._gp = max(0.0, self._gp + z - c.cusum_k)
-            self._gm = max(0.0, self._gm - z - c.cusum_k)
-            if state == 1 and self._gm > c.cusum_h:
-                fired = -1
-            elif state == 0 and self._gp > c.cusum_h:
-                fired = 1
-        st.push(x)
-        test.seen += 1
+        fired = self._cusum.step(x, self._state[CUSUM], self.config.Z)
         if fired:
-            new = 1 if fired > 0 else 0
-            self.seqs[CUSUM].append(new, t_ns)
-            self._state[CUSUM] = new
-            events.append((CUSUM, new))
-            test.freeze(self._rearm, fired)
-            self._gp = 0.0
-            self._gm = 0.0
+            self._transition(CUSUM, 1 if fired > 0 else 0, t_ns, events)
+            self._cusum.fired(self._rearm, fired)
 
     def _step_threshold(self, f_c: float, t_ns: int, events: list[tuple[int, int]]) -> None:
         fc = self.config.F_c_n
@@ -645,7 +358,4 @@ class ContactEstimator:
             return
         state = self._state[FC]
         if (state == 1 and f_c < fc) or (state == 0 and f_c > fc):
-            new = 1 - state
-            self.seqs[FC].append(new, t_ns)
-            self._state[FC] = new
-            events.append((FC, new))
+            self._transition(FC, 1 - state, t_ns, events)
