@@ -23,10 +23,11 @@ import time
 from collections import deque
 from contextlib import ExitStack
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
-from common.bus import ZenohBus, add_bus_arguments
+from common.bus import Bus, add_bus_arguments
 from common.cli import (
     SHORT_SLICE_US,
     CpuLatencyRequest,
@@ -56,7 +57,17 @@ logger = logging.getLogger("clipfix.estimator")
 ROLE = Role.ESTIMATOR
 STATUS_PERIOD_S = 1.0
 COST_WINDOW = 1000
-RT_PRIORITY = 0  # off: on SCHED_FIFO a zenoh runtime thread starves the others (measured)
+RT_PRIORITY = 0  # off: on SCHED_FIFO a zenoh runtime thread starves the others
+
+
+class CountingBus(Bus, Protocol):
+    """A :class:`Bus` that also counts the payloads it refused for their size, which the status reports.
+
+    Both of ``common.bus``'s implementations count them.
+    """
+
+    @property
+    def oversized(self) -> int: ...
 
 
 class EstimatorNode:
@@ -72,7 +83,7 @@ class EstimatorNode:
 
     def __init__(
         self,
-        bus: ZenohBus,
+        bus: CountingBus,
         keys: Keys,
         config: EstimatorConfig,
         *,

@@ -95,7 +95,7 @@ def synthetic_run(path: Path, *, estimator_misses: int | None = None) -> Estimat
     with RecordWriter(path, KEYS.cell) as writer:
         recorder = Recorder(writer)
         rec_bus.subscribe_raw(KEYS.everything(), recorder.on_sample)
-        node = EstimatorNode(est_bus, KEYS, EstimatorConfig())  # type: ignore[arg-type]
+        node = EstimatorNode(est_bus, KEYS, EstimatorConfig())
         states = {a: sim.publisher(KEYS.arm_state(a)) for a in ARMS}
         contexts = sim.publisher(KEYS.supervisor_context())
         for seq in range(TICKS):
@@ -130,7 +130,7 @@ def test_every_event_goes_to_the_reflexes_key_first_then_to_the_events_key() -> 
 
     for which, key in (("reflex", f"{KEYS.prefix}/estimator/reflex/*"), ("events", KEYS.estimator_events())):
         spy.subscribe_raw(key, functools.partial(hear, which))
-    EstimatorNode(est_bus, KEYS, EstimatorConfig())  # type: ignore[arg-type]
+    EstimatorNode(est_bus, KEYS, EstimatorConfig())
     states = {a: sim.publisher(KEYS.arm_state(a)) for a in ARMS}
     sim.publisher(KEYS.supervisor_context()).put(context(1, "contact"))
     for seq in range(INSERTION_SEQ):  # the contact MP: the cable meets the clip at tick 200

@@ -32,7 +32,7 @@ def state(seq: int, arm: str, epoch: int, f_y_n: float = 1.0) -> ArmState:
 @pytest.fixture
 def cell() -> tuple[InMemoryBus, EstimatorNode, list[Indicators]]:
     bus = InMemoryBus()
-    node = EstimatorNode(bus, KEYS, EstimatorConfig())  # type: ignore[arg-type]  # any Bus will do
+    node = EstimatorNode(bus, KEYS, EstimatorConfig())
     got: list[Indicators] = []
     bus.subscribe(KEYS.estimator_indicators(), got.append, expect=Indicators)
     bus.publisher(KEYS.supervisor_context()).put(
