@@ -16,31 +16,29 @@ hands already past the clip's rear wall (by more than the cable's radius plus
 ``PASSED_CLIP_MARGIN_M``) cannot have put the held segment into the pocket, so
 it is a missed contact whatever zeta says. (On the route this happens when the
 hands pass over a clip and the cable drags through the clip fixed last: a
-contact and a release, but not this clip's. Measured: true detachments come
-with the hands 5-14 mm short of the wall, this one 27 mm past it.)
+contact and a release, but not this clip's: a true detachment comes with the
+hands short of the wall.)
 
 A detachment is also checked against the vision shape (``cable_y_at_clip``):
 where the cable's centre line crosses the clip's mid-plane ``x = 0`` over the
 fixed MP, the cable must lie in the pocket, past the throat by half its radius
 and short of the rear wall. Vision sees x and y as designed (a fixture's δz
 moves z alone), so this needs no height. Seen in front of the clip (the force
-dropped, but not because the cable went in: seen on the route, 1-2 fixtures in
-20 at P2/P3, the cable blocked at the base after all), the attempt is a *false
+dropped, but not because the cable went in: the cable blocked at the base
+after all), the attempt is a *false
 detachment*, re-sampled as an entry blockage; seen behind the rear wall, the
-cable went over the clip: a missed contact, as with the hands past it. Measured on recorded routes
-(δz +5 and +10 mm, 44 fixed MPs): the median over the fixed MP's frames was
-+7.2..+13.7 mm with the cable in the pocket, -3.1..-6.0 mm with it in front of
-the clip (single frames: +4.3 mm at least, +0.4 mm at most), against 2 mm
-vision noise. Without vision (no fresh shape) zeta decides alone.
+cable went over the clip: a missed contact, as with the hands past it. The
+test takes the median over the fixed MP's frames, not a single frame, so that
+the vision noise does not decide. Without vision (no fresh shape) zeta decides
+alone.
 
 A pause that runs to its displacement limit (the hands went on 2 cm after the
 establishment), or an insertion that ends on a limit with the hands past the
 rear wall, is read by vision the same way. Near the top of a clip's opening
 the contact push alone can open it: the cable snaps in during the pause, where
-no detachment is watched for, and the hands run on (C3 3-5 mm high, seen 4
-times in one sweep, vision +16 to +17 mm, the truth in the pocket). And a
-cable blocked at the base lets the hands go past the rear wall: the taut
-segment bends round the clip's front (C3 5 mm low under a 20 N push). Seen in
+no detachment is watched for, and the hands run on. And a cable blocked at
+the base lets the hands go past the rear wall under a strong push: the taut
+segment bends round the clip's front. Seen in
 the pocket, the MP leads to fixed (``SEEN_IN``) and the attempt is a success
 (``in_undetected``) though zeta is ``[0, 1]``; seen behind with the hands past
 the wall, the cable went over the clip: a missed contact; in front, an entry
@@ -58,17 +56,16 @@ failed attempt the ranges move by the anomaly:
   too low if the push was strong enough to open any clip of the catalogue
   (``F_push >= strong_push_n``: their snap forces are 8.5-11.7 N), or if the
   cable loaded the hands vertically as well (``|f_z / f_c| >=
-  base_vertical_ratio`` at the end of the insertion: 0.014-0.043 measured when
-  the base's edge held the cable 6 mm low, against 0.003-0.008 when the push
-  was merely too weak; a cable 10 mm low meets the base's vertical face and
-  shows 0.003-0.006, hence the first test). Then the height range's bottom
+  base_vertical_ratio`` at the end of the insertion: the base's edge holding
+  the cable low loads the hands vertically, a push merely too weak does not;
+  a cable lower still meets the base's vertical face and loads them no more
+  than a weak push, hence the first test). Then the height range's bottom
   moves to ``h + step`` (shifted up like a miss shifts down); otherwise the
   force range's bottom moves to ``F + step_f``, clipped to ``F_max``. (The
   hands' travel tells nothing: the bowed cable lets them travel either way.)
   But a blockage with no room left between it and a height that already
   missed (``h + step + min_width > h_miss - step``) was a stop from above, on
-  the far end of a finger (U1 and C1 show one 4-6 mm too high): the range
-  moves below the blockage instead;
+  the far end of a finger: the range moves below the blockage instead;
 - overforce: the force range's top moves to ``F - step_f``;
 - false detachment: as an entry blockage (the cable stayed in front of the clip).
 """
@@ -298,8 +295,8 @@ def update(r: Ranges, a: Attempt, rule: ResampleRule) -> Ranges:
             lo = a.height_m + rule.step_m
             if lo + rule.min_width_m > r.h_miss_m - rule.step_m:
                 # No room between this blockage and a height that missed: the
-                # cable was stopped from above (the far end of a finger: seen
-                # at U1 and C1 4-6 mm too high), the opening is below.
+                # cable was stopped from above (the far end of a finger), the
+                # opening is below.
                 hi = a.height_m - rule.step_m
                 return replace(r, h_lo_m=hi - rule.shift_m, h_hi_m=hi)
             hi = max(r.h_hi_m, lo + rule.min_width_m)
