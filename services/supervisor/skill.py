@@ -240,10 +240,10 @@ class ClipFixing(VisionCheck):
         Hands that went on 2 cm after an establishment (the pause), or past the
         rear wall with no detachment (the insertion), either took the cable
         into the pocket unseen by the estimator (near the top of a clip's
-        opening the contact push alone opens it: C3 3-5 mm high, during the
-        pause, where no detachment is watched for), dragged it over the clip's
-        top, or bent the taut segment round the clip's front (blocked at the
-        base: the hands went 6 mm past C3's rear wall under a 20 N push).
+        opening the contact push alone opens it, during the pause, where no
+        detachment is watched for), dragged it over the clip's top, or bent
+        the taut segment round the clip's front (blocked at the base, the
+        hands go past the rear wall under a strong push).
         Where the hands are cannot tell these apart; where the cable crosses
         the clip can (``services.core.supervisor``, module notes). True: seen
         in the pocket, the attempt goes on to fixed. Otherwise seen behind,
@@ -337,12 +337,10 @@ class ClipFixing(VisionCheck):
         ran to its displacement limit, or an insertion that pushed the cable
         over the clip) the held segment lies behind the clip, below its top.
         Backing out at that height drags it into the clip's back and hooks it
-        there (seen at C1 with the board 10 mm low: 45 N on the clip, and at
-        U1 and C3 after misses: 52-55 N, every later attempt a miss). So the
-        hands rise by ``config.lift_m``, back out, and come down to where they were.
-        (The lift once pulled the cable out of the clip fixed before, up
-        through the open top its pocket then had behind the hinges; the clips
-        have a roof there now.)
+        there, loading the clip far beyond its snap force, and every later
+        attempt misses. So the hands rise by ``config.lift_m``, back out, and
+        come down to where they were; the clip fixed before holds the cable
+        through the lift because its pocket is roofed behind the hinges.
         """
         behind = self._passed_clip()
         z0 = self._mean_z()
