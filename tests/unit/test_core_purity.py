@@ -9,6 +9,9 @@ import pytest
 
 CORES = [
     "services.core.estimator",
+    "services.core.estimator_config",
+    "services.core.running_stats",
+    "services.core.change_tests",
     "services.core.supervisor",
     "services.core.tracking",
     "services.core.vision",

@@ -516,14 +516,6 @@ def test_the_smoothed_force_follows_the_push_then_falls_to_zero_after_the_snap()
     assert np.abs(after).max() < SMOOTHED_NOISE_BOUND_N
 
 
-REARM_BUG = (
-    "services/core/estimator.py:119 and :485 (HEAD 9a1c32c): rearm_s = 30 ms freezes the test for 30 valid "
-    "samples, but a change shows in the stride quotient for window + stride = 100 ms; the rest of the "
-    "detachment transient (rho_c ~ -30) is learnt, sigma grows ~0.1 -> ~4.5, and the rise back (rho_c ~ 7.5) "
-    "is no longer significant"
-)
-
-
 def test_a_drop_then_a_rise_on_the_rear_wall_gives_zeta_0_1_0_1_within_100_ms_of_the_rise() -> None:
     trace = make_trace("linear", snap_t_s=SNAP_T_S, rear_wall_after_s=REAR_WALL_AFTER_S)
     est, _ = run(trace)
@@ -574,12 +566,6 @@ def test_with_a_rearm_covering_the_transient_the_rise_is_found_within_100_ms() -
 
 
 NO_CHANGE_SEEDS = range(100, 110)
-FALSE_ALARM_BUG = (
-    "services/core/estimator.py:331-338 (_ZTest.step, HEAD 9a1c32c): every valid sample is tested at "
-    "Z = 2.807 against the cumulative sigma; ~2,800 strongly autocorrelated samples per insertion give false "
-    "detachments in 6 of 10 linear runs, and on the log push the quotient's noise grows ~9x as d f_push over "
-    "the stride shrinks (1.3 -> 0.15 N) while the cumulative sigma remembers the quiet start: 10 of 10 runs"
-)
 
 
 @pytest.mark.parametrize(
@@ -632,11 +618,6 @@ def test_the_mean_force_rate_over_the_same_samples_depends_on_the_pattern(gain: 
 
 # On a common stretch of the insertion, every pattern valid and past the MP-start transient [s].
 COMMON_FROM_S, COMMON_TO_S = 0.2, 0.6
-LAG_BUG = (
-    "services/core/estimator.py:423-424 (HEAD 9a1c32c): the quotient divides the stride difference of the "
-    "smoothed force, delayed (N-1)/2 = 24.5 ms, by that of the unsmoothed push: rho_c = gain * "
-    "f_push'(t - 24.5 ms) / f_push'(t), exp(24.5 ms / 200 ms) = 1.13 on the exponential push"
-)
 
 
 @pytest.mark.parametrize("pattern", ["linear", "log", "exp"])
@@ -661,12 +642,6 @@ SETTLED_SIGMA_MAX = (
     0.2  # sigma of rho_c once learnt on a settled contact; the quotient noise is <= 0.1 here [-]
 )
 LEARNT_BY_S = 0.4  # every pattern has had its warm-up by then [s]
-UNLOADING_BUG = (
-    "services/core/estimator.py:447 (HEAD 9a1c32c): the quasi-static gate latches at the first tick with "
-    "|f_c / f_push - 1| < tol; on the exp push that is insertion tick 27, where the smoothed contact-MP "
-    "force decaying from 6 N (2.9 N) crosses the rising push (2.5 N), so the warm-up learns the unloading's "
-    "rho_c from -0.8 up: sigma 0.66 at the end of the warm-up, ~0.07 on the linear push"
-)
 
 
 @pytest.mark.parametrize(
@@ -697,11 +672,6 @@ def test_a_drop_at_the_same_push_level_is_detected_by_the_cci_for_every_pattern(
 
 
 # =========================================================================== the F_c baseline
-FC_CARRY_OVER_BUG = (
-    "services/core/estimator.py:454 and :519 (HEAD 9a1c32c): the F_c baseline arms on the smoothed f_c, "
-    "which at the first insertion tick still holds the contact MP's ~6 N > F_c = 3 N; as the push restarts "
-    "from 0 it then reports a detachment ~25 ms into every insertion"
-)
 
 
 def test_the_fc_baseline_never_arms_when_the_insertion_force_stays_below_f_c() -> None:
