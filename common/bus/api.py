@@ -69,6 +69,11 @@ class Bus(Protocol):
         """Received payloads that failed to decode, over the bus's life."""
         ...
 
+    @property
+    def oversized(self) -> int:
+        """Received payloads refused unread for their size (counted in ``decode_errors`` too)."""
+        ...
+
     def publisher(self, key: str, *, express: bool = False, drop: bool = True) -> Publisher:
         """Declare a publisher on ``key``.
 

@@ -115,6 +115,17 @@ class TruthLabel(StrEnum):
     NO_TRUTH = "no truth"  # no truth sample of the clip came in
 
 
+class RunState(StrEnum):
+    """``SupervisorStatus.state``: where the supervisor's route stands."""
+
+    STARTING = "starting"
+    TRACKING = "tracking"  # moving the hands between fixtures
+    FIXING = "fixing"  # clip fixing at a fixture
+    DONE = "done"  # every fixture fixed
+    FAILED = "failed"
+    ABORTED = "aborted"
+
+
 class StatusLevel(StrEnum):
     """Severity of a ``SimStatus``."""
 

@@ -23,7 +23,6 @@ import time
 from collections import deque
 from contextlib import ExitStack
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
@@ -60,16 +59,6 @@ COST_WINDOW = 1000
 RT_PRIORITY = 0  # off: on SCHED_FIFO a zenoh runtime thread starves the others
 
 
-class CountingBus(Bus, Protocol):
-    """A :class:`Bus` that also counts the payloads it refused for their size, which the status reports.
-
-    Both of ``common.bus``'s implementations count them.
-    """
-
-    @property
-    def oversized(self) -> int: ...
-
-
 class EstimatorNode:
     """The estimator over any bus: callbacks in, messages out.
 
@@ -83,7 +72,7 @@ class EstimatorNode:
 
     def __init__(
         self,
-        bus: CountingBus,
+        bus: Bus,
         keys: Keys,
         config: EstimatorConfig,
         *,

@@ -3,22 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import StrEnum
 
 import numpy as np
 
 from common.wire.messages import SupervisorStatus
-
-
-class RunState(StrEnum):
-    """``SupervisorStatus.state``: where the route stands."""
-
-    STARTING = "starting"
-    TRACKING = "tracking"  # moving the hands between fixtures
-    FIXING = "fixing"  # clip fixing at a fixture
-    DONE = "done"  # every fixture fixed
-    FAILED = "failed"
-    ABORTED = "aborted"
+from common.wire.vocabulary import RunState
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ import numpy as np
 
 from common.wire import messages
 from common.wire.messages import ContactEvent, decode, encode
-from common.wire.vocabulary import ARMS, DETECTORS, Arm, Detector, Role, StatusLevel, TickPhase
+from common.wire.vocabulary import ARMS, DETECTORS, Arm, Detector, Role, RunState, StatusLevel, TickPhase
 
 
 def test_msgpack_packs_a_member_as_its_plain_string() -> None:
@@ -22,12 +22,15 @@ def test_the_wire_constants_are_the_vocabularys_in_its_order() -> None:
     assert messages.DETECTORS == DETECTORS == ("cci", "fc", "dfdt", "cusum")
     assert messages.MP_PHASES == tuple(TickPhase) == ("other", "contact", "pause", "insertion")
     assert messages.STATUS_LEVELS == tuple(StatusLevel) == ("info", "warn", "error")
+    states = ("starting", "tracking", "fixing", "done", "failed", "aborted")
+    assert messages.SUPERVISOR_STATES == tuple(RunState) == states
     assert messages.CLOCK_ROLES == ("supervisor", "commander", "vision")
     assert messages.SKILL_DETECTOR == "cci" and ARMS == ("left", "right")
 
 
 def test_the_wire_constants_are_plain_strings_so_what_quotes_them_reads_as_before() -> None:
-    for words in (messages.DETECTORS, messages.MP_PHASES, messages.STATUS_LEVELS, messages.CLOCK_ROLES):
+    wire_words = (messages.DETECTORS, messages.MP_PHASES, messages.STATUS_LEVELS, messages.SUPERVISOR_STATES)
+    for words in (*wire_words, messages.CLOCK_ROLES):
         assert all(type(w) is str for w in words)
         assert "<" not in repr(words)
     assert type(messages.SKILL_DETECTOR) is str and type(messages.VISION_CLOCK_ROLE) is str

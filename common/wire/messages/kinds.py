@@ -6,7 +6,7 @@ import numpy as np
 
 from common.wire.messages.fields import BoolArray, FloatArray, array, bool_array, scalar
 from common.wire.messages.schema import Message, message
-from common.wire.vocabulary import DETECTOR_NAMES, Detector, Profile, Role, StatusLevel, TickPhase
+from common.wire.vocabulary import DETECTOR_NAMES, Detector, Profile, Role, RunState, StatusLevel, TickPhase
 
 # The vocabulary's words as the plain strings the wire carries, so that a table, a
 # report or a message quoting these tuples reads as it always has.
@@ -313,7 +313,7 @@ class ClockAck(Message):
 
 
 SHAPE_SOURCES = ("sim", "vision")  # CableShape.source: ground truth, or the vision stub's estimate
-SUPERVISOR_STATES = ("starting", "tracking", "fixing", "done", "failed", "aborted")
+SUPERVISOR_STATES: tuple[str, ...] = tuple(s.value for s in RunState)  # SupervisorStatus.state
 SUPERVISOR_MODES = ("estimation", "baseline")  # with the contact estimator, or the paper's prior skill
 
 
