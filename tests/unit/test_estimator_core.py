@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -63,7 +62,6 @@ REESTABLISH_WITHIN_S = 0.100  # re-establishment this soon after the force start
 FC_WITHIN_S = 0.050  # the F_c baseline sees a crossing within one window of smoothing delay [s]
 RHO_C_TOL = 0.1  # mean CCI against the force gain [-]
 RATE_PATTERN_FACTOR = 2.0  # the mean force rate differs at least this much between patterns [-]
-COST_GROWTH_MAX = 3.0  # late per-sample cost over early per-sample cost [-]
 RHO_E_TOL = 0.01  # settled CEI against the contact force ratio [-]
 # A smoothed push this far from min_push_n (or its rise over a stride this far from min_dpush_n)
 # is on a known side of it: the core's compensated sums and the test's reference Bartlett
@@ -803,13 +801,11 @@ def test_max_transitions_bounds_every_zeta_which_keeps_alternating_and_the_state
         assert outs[-1].states[DETECTORS.index(d)] == unbounded.zeta(d)[-1]
 
 
-# =========================================================================== constant work
-# 1M samples take 7-14 s on this 2-core machine, beyond the file's budget; 30x the early block still shows
-# any growth per sample.
+# =========================================================================== constant state
+# The state's size is checked here; the per-tick cost over a long run is a benchmark
+# (clipfix-bench estimator: us_per_tick_first_minute and us_per_tick_last_minute).
 LONG_SAMPLES = 300_000
-BLOCK = 10_000  # samples per timed block
-SUB_BLOCKS = 20  # a block's cost is its cheapest sub-block's mean: a neighbour's load only adds time
-EARLY_FROM = 1_000  # the early block starts past the warm-up, when every test already runs [samples]
+EARLY_FROM = 1_000  # past the warm-up, when every test already runs [samples]
 
 
 def _containers(obj: object, path: str = "est", depth: int = 0) -> Iterator[tuple[str, int]]:
@@ -833,29 +829,17 @@ def _containers(obj: object, path: str = "est", depth: int = 0) -> Iterator[tupl
             yield from _containers(value, f"{path}.{name}", depth + 1)
 
 
-def _timed_blocks(est: ContactEstimator, start: int, n: int, noise: Sequence[float]) -> list[float]:
-    """Feed ticks start..start+n of a push rising at 10 N/s; per-sample cost [s] of each sub-block."""
+def _feed_insertion(est: ContactEstimator, start: int, stop: int, noise: Sequence[float]) -> None:
+    """Feed ticks start..stop of a push rising at 10 N/s."""
     update = est.update
-    per = n // SUB_BLOCKS
-    costs = []
-    for b in range(SUB_BLOCKS):
-        lo = start + b * per
-        t0 = time.perf_counter()
-        for i in range(lo, lo + per):
-            f_push = 1.0 + 0.01 * i
-            update(
-                T0_NS + i * DT_NS,
-                f_push + noise[i % len(noise)],
-                f_push,
-                Phase.INSERTION,
-                INSERTION_MP,
-                ATTEMPT,
-            )
-        costs.append((time.perf_counter() - t0) / per)
-    return costs
+    for i in range(start, stop):
+        f_push = 1.0 + 0.01 * i
+        update(
+            T0_NS + i * DT_NS, f_push + noise[i % len(noise)], f_push, Phase.INSERTION, INSERTION_MP, ATTEMPT
+        )
 
 
-def test_per_sample_work_and_state_do_not_grow_with_the_run_length() -> None:
+def test_the_state_does_not_grow_with_the_run_length() -> None:
     est = ContactEstimator()
     for i in range(600):  # establish contact first (after a stretch: the CEI's tare), so that every test runs
         f_c, phase, mp = (
@@ -864,23 +848,15 @@ def test_per_sample_work_and_state_do_not_grow_with_the_run_length() -> None:
         est.update(T0_NS - (600 - i) * DT_NS, f_c, F_PUSH_CONTACT_N * (i >= 100), phase, mp, ATTEMPT)
     assert est.zeta() == (0, 1)
     noise = np.random.default_rng(SEED).normal(0.0, NOISE_N, 65_537).tolist()
-    _timed_blocks(est, 0, EARLY_FROM, noise)
+    _feed_insertion(est, 0, EARLY_FROM, noise)
     sizes_early = {p: n for p, n in _containers(est) if ".seqs[" not in p}
-    early = min(_timed_blocks(est, EARLY_FROM, BLOCK, noise))
-    update = est.update
-    for i in range(EARLY_FROM + BLOCK, LONG_SAMPLES - BLOCK):
-        f_push = 1.0 + 0.01 * i
-        update(
-            T0_NS + i * DT_NS, f_push + noise[i % len(noise)], f_push, Phase.INSERTION, INSERTION_MP, ATTEMPT
-        )
-    late = min(_timed_blocks(est, LONG_SAMPLES - BLOCK, BLOCK, noise))
+    _feed_insertion(est, EARLY_FROM, LONG_SAMPLES, noise)
     sizes_late = {p: n for p, n in _containers(est) if ".seqs[" not in p}
     assert sizes_early, "found no internal buffers to compare"
     assert sizes_late == sizes_early
     # Contact-state sequences are bounded, not constant: transitions may append.
     for d in DETECTORS:
         assert len(est.zeta(d)) <= est.config.max_transitions
-    assert late < COST_GROWTH_MAX * early, f"{late * 1e6:.2f} us/sample late vs {early * 1e6:.2f} early"
     assert est.ticks == 600 + LONG_SAMPLES
 
 
