@@ -48,6 +48,7 @@ STALL_LOG_EVERY = 100  # a party's first stall is logged, then every this many
 # its step, which a wait for a sim time makes seconds long; an ack past this cannot be
 # one (a forged seq) and is ignored, as indicators of a tick not yet published are [ticks].
 ACK_AHEAD_TICKS = 600_000
+CLOCKS = ("realtime", "free", "lockstep")
 
 
 @dataclass
@@ -314,3 +315,22 @@ def check_parties(estimator: bool, followers: Sequence[str]) -> None:
             raise ConfigError("follow", role, "must be given once")
     if not estimator and not followers:
         raise ConfigError("follow", "", "a lock-step clock without the estimator needs a follower")
+
+
+def check_clock(clock: str, followers: tuple[str, ...] = (), estimator: bool = True) -> None:
+    """Refuse clock options that do not fit together.
+
+    Raises:
+        ConfigError: ``clock`` is not one of ``CLOCKS``; followers, or a cell
+            without the estimator, off the lock-step clock; or a lock-step
+            clock with unknown or repeated followers, or no one to wait for.
+    """
+    if clock not in CLOCKS:
+        raise ConfigError("clock", clock, f"must be one of {', '.join(CLOCKS)}")
+    if clock != "lockstep":
+        if followers:
+            raise ConfigError("follow", followers[0], "needs --clock lockstep")
+        if not estimator:
+            raise ConfigError("no-estimator", True, "needs --clock lockstep")
+        return
+    check_parties(estimator, followers)

@@ -16,6 +16,7 @@ from common.errors import ConfigError
 from common.primitives import FixtureFrame, SkillParams, set_points
 from common.wire.keys import Keys
 from common.wire.messages import ArmState, CableShape, Indicators
+from services.sim import loop as sim_loop
 from services.sim import server as sim_server
 from services.sim.server import SimServer, check_clock
 from sim.physics import Cell
@@ -102,7 +103,7 @@ def test_a_free_running_sim_does_run_ahead_of_a_slower_estimator() -> None:
 def test_a_silent_estimator_stalls_each_tick_for_the_patience_then_the_sim_goes_on(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    monkeypatch.setattr(sim_server, "LOCKSTEP_PATIENCE_S", 0.01)
+    monkeypatch.setattr(sim_loop, "LOCKSTEP_PATIENCE_S", 0.01)
     server, _, ticks = run_cell(5, lockstep=True, silent=True)
     assert ticks == 5 and server.lockstep_stalls == 5
 
@@ -260,7 +261,7 @@ def test_a_follower_whose_token_vanishes_is_no_longer_waited_for(
     monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
 ) -> None:
     # Every tick still waiting for it would count a stall after this patience.
-    monkeypatch.setattr(sim_server, "LOCKSTEP_FOLLOWER_PATIENCE_S", 10 * FOLLOWER_DELAY_S)
+    monkeypatch.setattr(sim_loop, "LOCKSTEP_FOLLOWER_PATIENCE_S", 10 * FOLLOWER_DELAY_S)
     server, fakes, ticks = run_followed(TICKS, ("supervisor",), leave_at=5)
     assert ticks == TICKS and server.lockstep_stalls == 0
     assert sorted(fakes["supervisor"].seen) == list(range(1, TICKS + 1))  # type: ignore[attr-defined]
@@ -270,14 +271,14 @@ def test_a_follower_whose_token_vanishes_is_no_longer_waited_for(
 def test_a_silent_follower_stalls_each_tick_for_its_patience_then_the_sim_goes_on(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    monkeypatch.setattr(sim_server, "LOCKSTEP_FOLLOWER_PATIENCE_S", 0.01)
+    monkeypatch.setattr(sim_loop, "LOCKSTEP_FOLLOWER_PATIENCE_S", 0.01)
     server, _, ticks = run_followed(5, ("supervisor",), silent=True)
     assert ticks == 5 and server.lockstep_stalls == 5
 
 
 def test_vision_is_waited_for_at_the_ticks_with_a_true_shape_only(monkeypatch: pytest.MonkeyPatch) -> None:
     # Vision acks shapes only: had a tick without a shape waited for it, it would stall.
-    monkeypatch.setattr(sim_server, "LOCKSTEP_FOLLOWER_PATIENCE_S", 10 * FOLLOWER_DELAY_S)
+    monkeypatch.setattr(sim_loop, "LOCKSTEP_FOLLOWER_PATIENCE_S", 10 * FOLLOWER_DELAY_S)
     server, fakes, ticks = run_followed(TICKS, ("vision",), estimator=True)
     vision = fakes["vision"]
     assert isinstance(vision, FakeVision)

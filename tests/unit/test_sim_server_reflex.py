@@ -137,7 +137,7 @@ def test_another_detectors_event_is_not_even_taken(cell: ReflexCell) -> None:
     fired, _ = server._take_commands()
 
     assert fired == [] and mp_ids(server) == [5, 5]
-    assert sorted(server._events_in) == ["cci"]  # nothing armed on fc: no fc subscription
+    assert sorted(server._intake.events_in) == ["cci"]  # nothing armed on fc: no fc subscription
 
 
 def test_a_reflex_armed_on_another_detector_is_fired_by_that_ones_event(cell: ReflexCell) -> None:
