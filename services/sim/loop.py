@@ -23,22 +23,12 @@ from common.bus import Bus, SenderThreads, Shutdown
 from common.errors import ConfigError
 from common.faults import FaultRates
 from common.wire.keys import Keys
-from common.wire.messages import (
-    SKILL_DETECTOR,
-    MPCommand,
-)
+from common.wire.messages import SKILL_DETECTOR, MPCommand
 from services.sim.clock import LockstepBarrier, check_clock
 from services.sim.commanders import CommanderWatch
 from services.sim.intake import CommandIntake
 from services.sim.publish import SHAPE_HZ, TRUTH_HZ, TickPublisher, every_ticks
-from services.sim.timing import (
-    PACINGS,
-    Pacer,
-    TickStats,
-    TickTimes,
-    make_realtime,
-    sched_yield,
-)
+from services.sim.timing import PACINGS, Pacer, TickStats, TickTimes, make_realtime, sched_yield
 from sim.reflex import Reflexes
 from sim.robot import Prepared, Rejection
 from sim.runner import ArmSnapshot, CellRunner
@@ -139,6 +129,8 @@ class SimServer:
             faults=faults,
         )
         self.faults = self._out.faults
+        # Log and publish a ``SimStatus`` (``TickPublisher.status``).
+        self.status = self._out.status
         self._intake = CommandIntake(bus, keys, self.arms)
         self.safety = SafetyMonitor(self.arms, limits or SafetyLimits(), period)
         # The estimator watchdog needs only the indicators' arrival, not their content:
@@ -215,7 +207,7 @@ class SimServer:
         """Bus thread: the estimator's indicators came in (the watchdog's input).
 
         What counts is the tick they judged (their ``stamp_ns``), read off the msgpack
-        map without the schema's checks (a few microseconds on the network thread). A
+        map without the schema's checks, so the network thread spends little on it. A
         stamp ahead of the sim's clock counts as now: a forged one cannot buy silence.
         """
         try:
@@ -338,20 +330,6 @@ class SimServer:
             )
 
     # --------------------------------------------------------------- outputs
-    def status(
-        self,
-        level: str,
-        code: str,
-        text: str,
-        *,
-        arm: str = "",
-        field: str = "",
-        mp_id: int = 0,
-        wall_ns: int | None = None,
-    ) -> None:
-        """Log and publish a ``SimStatus``; ``wall_ns`` defaults to now."""
-        self._out.status(level, code, text, arm=arm, field=field, mp_id=mp_id, wall_ns=wall_ns)
-
     def fault_counts(self) -> dict[str, int]:
         """Arm states dropped, duplicated and reordered on purpose so far (zeros without faults)."""
         return self._out.fault_counts()
