@@ -48,6 +48,7 @@ STALL_LOG_EVERY = 100  # a party's first stall is logged, then every this many
 # its step, which a wait for a sim time makes seconds long; an ack past this cannot be
 # one (a forged seq) and is ignored, as indicators of a tick not yet published are [ticks].
 ACK_AHEAD_TICKS = 600_000
+# The sim's clocks (``--clock``): paced at 1 kHz, as fast as the CPU allows, or lock-step.
 CLOCKS = ("realtime", "free", "lockstep")
 
 
