@@ -22,20 +22,25 @@ RUN_TIMEOUT_S = 240.0
 def test_the_supervisor_corrects_the_unseen_offset_until_zeta_is_0_1_0(
     sim_factory, bus_to, fixture: str, first_anomaly: tuple[int, ...]
 ) -> None:
-    # The real-time clock: a free-running sim outpaces a supervisor on a loaded
-    # machine, and a late "fixed" pushes the cable on through the pocket.
-    cell = sim_factory("--start-fixture", fixture)
+    # The lock-step clock: every process takes every tick, so the route is the same on
+    # any machine however loaded (on the wall clock a late "fixed" could push the cable
+    # on through the pocket).
+    cell = sim_factory(
+        "--start-fixture", fixture, "--clock", "lockstep", "--follow", "supervisor", "--follow", "vision"
+    )
     bus = bus_to(cell)
     est = spawn(
         "estimator",
-        python_module("services.estimator", "--connect", cell.endpoint, "--cell", cell.keys.cell),
+        python_module(
+            "services.estimator", "--connect", cell.endpoint, "--cell", cell.keys.cell, "--lockstep"
+        ),
         echo=None,
     )
     # The supervisor as it is launched, with the camera: without it an MP that ran on
     # with the cable in the pocket cannot be told from a blockage (C1 at +5 mm).
     vision = spawn(
         "vision",
-        python_module("services.vision", "--connect", cell.endpoint, "--cell", cell.keys.cell),
+        python_module("services.vision", "--connect", cell.endpoint, "--cell", cell.keys.cell, "--lockstep"),
         echo=None,
     )
     try:
@@ -57,6 +62,7 @@ def test_the_supervisor_corrects_the_unseen_offset_until_zeta_is_0_1_0(
                 str(MAX_ITERATIONS),
                 "--log-level",
                 "WARNING",
+                "--lockstep",
             ),  # fmt: skip
             echo=None,
         )
