@@ -1,9 +1,10 @@
 """The clips of ``sim.clips`` built with ``mujoco.MjSpec``, MuJoCo's model-editing API.
 
-The same clip as ``sim.clips.clip_body_xml`` writes (that module stays free of mujoco:
-the view imports it). Every number goes through the rounding the MJCF text applies
-(6 significant digits, 9 for the body quaternion, 3 for hinge ranges), so both compile
-to the same model (tests/unit/test_mjspec.py holds them equal).
+The product's one builder of the clips (``sim.clips`` stays free of mujoco: the view
+imports it). Every number is rounded as the cell's MJCF text once wrote it (6
+significant digits, 9 for the body quaternion, 3 for hinge ranges); tests/mjcf_text.py
+keeps that text as an independent reference, and tests/unit/test_mjspec.py holds the
+two compiled models equal.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def _gv(values: tuple[float, ...] | list[float], digits: int = 6) -> list[float]
 
 
 def add_env_default(spec: mujoco.MjSpec) -> mujoco.MjsDefault:
-    """The ``clipfix_env`` default class of :func:`env_default_xml`, added to ``spec``."""
+    """The ``clipfix_env`` default class shared by the board and the clips, added to ``spec``."""
     d = spec.add_default("clipfix_env", spec.default)
     d.geom.contype = ENV_CONTYPE
     d.geom.conaffinity = ENV_CONAFFINITY
@@ -48,7 +49,7 @@ def add_env_default(spec: mujoco.MjSpec) -> mujoco.MjsDefault:
 
 
 def _add_finger(body: mujoco.MjsBody, fixture: str, spec: ClipSpec, side: Literal["upper", "lower"]) -> None:
-    """``_finger_xml``'s finger, as a child body of the clip ``body``."""
+    """One hinged finger, a plate from the hinge to the throat and a flare, as a child body of ``body``."""
     sign = 1.0 if side == "upper" else -1.0
     hinge_y = spec.finger_length_m
     hinge_z = sign * spec.pocket_half_height_m
@@ -109,9 +110,14 @@ def add_clip_body(
     pos: tuple[float, float, float],
     yaw_rad: float,
 ) -> mujoco.MjsBody:
-    """:func:`clip_body_xml`'s clip as a child body of ``parent``; ``env``: :func:`add_env_default`'s class.
+    """One clip as a child body of ``parent``, its throat centre at ``pos``, turned by ``yaw_rad``.
 
-    The host spec must use radians (``spec.compiler.degree = False``).
+    ``env``: :func:`add_env_default`'s class. The host spec must use radians
+    (``spec.compiler.degree = False``).
+
+    Geoms are named ``<fixture>_base``, ``_lip`` (C only), ``_rear``, ``_roof``,
+    ``_upper_plate``, ``_upper_flare`` (and ``_lower_*`` for U); the clip body
+    itself is named ``<fixture>`` and carries the object frame.
     """
     w = _g(spec.half_width_m)
     depth = spec.rear_wall_y_m + REAR_WALL_THICKNESS_M

@@ -16,17 +16,11 @@ run time:
   ``cpp/panda_dyn_model_example/include/franka_model.h``).
 
 The numbers themselves are in ``sim.panda_data`` and importable from here.
-``dh_fk`` / ``ee_fk`` are the pure-numpy reference the model must reproduce. A scene
-built with ``mujoco.MjSpec`` adds the arm with ``sim.panda_spec.add_arm`` and its motors
-with ``add_actuators`` (``sim.model`` does; this module imports no mujoco, for the
-view's sake); one written as MJCF text splices
-``PandaArm.body_xml()`` into its ``<worldbody>`` and ``PandaArm.actuator_xml()`` into its
-``<actuator>``. ``panda_spec.standalone_spec`` / ``standalone_xml`` show how, and compile to the
-same model (tests/unit/test_mjspec.py).
-The emitted XML sets ``limited``/``ctrllimited`` explicitly and gives every body an
-``<inertial>``, so it does not rely on the host's ``autolimits``; the host must not set
-``inertiafromgeom="true"``, which would replace the identified inertias with the
-capsules' and is the one compiler setting this module cannot defend against.
+``dh_fk`` / ``ee_fk`` are the pure-numpy reference the model must reproduce. The model
+itself is built with ``mujoco.MjSpec``: ``sim.panda_spec.add_arm`` adds the arm,
+``add_actuators`` its motors, ``standalone_spec`` a complete model (``sim.model`` builds
+the cell so); this module imports no mujoco, for the view's sake. ``check_arms`` is
+what any model of several arms needs of them.
 """
 
 from __future__ import annotations
@@ -163,35 +157,6 @@ def hand_inertial_in_hand_frame() -> tuple[np.ndarray, np.ndarray]:
     return com, inertia
 
 
-# --- MJCF emission ----------------------------------------------------------------------
-def _f(x: float) -> str:
-    # repr round-trips a double exactly, which the 1e-9 kinematic check relies on.
-    return repr(float(x))
-
-
-def _vec(values: Sequence[float] | np.ndarray) -> str:
-    return " ".join(_f(v) for v in values)
-
-
-def _quat_x(angle_rad: float) -> str:
-    return _vec((math.cos(angle_rad / 2), math.sin(angle_rad / 2), 0.0, 0.0))
-
-
-def _quat_z(angle_rad: float) -> str:
-    return _vec((math.cos(angle_rad / 2), 0.0, 0.0, math.sin(angle_rad / 2)))
-
-
-def _inertial_xml(com: Sequence[float] | np.ndarray, mass: float, inertia: np.ndarray) -> str:
-    full = (
-        inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2], inertia[1, 2]
-    )  # fmt: skip
-    return f'<inertial pos="{_vec(com)}" mass="{_f(mass)}" fullinertia="{_vec(full)}"/>'
-
-
-def _collision_attrs() -> str:
-    return f'contype="{ROBOT_CONTYPE}" conaffinity="{ROBOT_CONAFFINITY}"'
-
-
 @dataclass(frozen=True)
 class PandaArm:
     """One Panda with a Franka Hand, named by a prefix and placed on the floor.
@@ -261,86 +226,9 @@ class PandaArm:
         """This arm's share of a keyframe's qpos: the ready pose, (7,) [rad]."""
         return Q_READY
 
-    # MJCF -------------------------------------------------------------------------------
-    def body_xml(self) -> str:
-        """The arm as one ``<body>`` subtree for a ``<worldbody>``."""
-        p = self.prefix
-        coll = _collision_attrs()
-        lines = [
-            f'<body name="{p}link0" pos="{_vec(self.base_pos)}" quat="{_quat_z(self.base_yaw_rad)}">',
-            _inertial_xml(BASE_INERTIAL.com_m, BASE_INERTIAL.mass_kg, BASE_INERTIAL.inertia_matrix()),
-            *self._capsules_xml(0),
-        ]
-        for i in range(N_JOINTS):
-            n = i + 1
-            alpha, a, d = DH_ALPHA_RAD[i], DH_A_M[i], DH_D_M[i]
-            link = GAZ_2019_LINKS[i]
-            lines += [
-                f'<body name="{p}link{n}" '
-                f'pos="{_vec((a, -d * math.sin(alpha), d * math.cos(alpha)))}" '
-                f'quat="{_quat_x(alpha)}">',
-                _inertial_xml(link.com_m, link.mass_kg, link.inertia_matrix()),
-                f'<joint name="{p}joint{n}" type="hinge" axis="0 0 1" limited="true" '
-                f'range="{_f(Q_MIN_RAD[i])} {_f(Q_MAX_RAD[i])}" '
-                f'damping="{_f(DAMPING_NMS_RAD)}" frictionloss="{_f(FRICTIONLOSS_NM[i])}" '
-                f'armature="{_f(ARMATURE_KGM2[i])}"/>',
-                *self._capsules_xml(n),
-            ]
-        hand_com, hand_inertia = hand_inertial_in_hand_frame()
-        (h_from, h_to), h_radius = HAND_CAPSULE
-        finger_y = FINGER_GAP_M / 2 + FINGER_HALF_SIZE_M[1]
-        finger_z = FINGER_BASE_M + FINGER_LENGTH_M / 2
-        grasp_inertia = np.eye(3) * GRASP_INERTIA_KGM2
-        lines += [
-            f'<body name="{p}hand" pos="0 0 {_f(FLANGE_D_M)}" quat="{_quat_z(HAND_YAW_RAD)}">',
-            _inertial_xml(hand_com, HAND_MASS_KG, hand_inertia),
-            f'<site name="{p}flange" pos="0 0 0" quat="{_quat_z(-HAND_YAW_RAD)}" size="0.005"/>',
-            f'<geom name="{p}hand_capsule" type="capsule" fromto="{_vec(h_from + h_to)}" '
-            f'size="{_f(h_radius)}" {coll} rgba="{_HAND_RGBA}"/>',
-            *(
-                f'<geom name="{p}finger_{side}" type="box" '
-                f'pos="0 {_f(sign * finger_y)} {_f(finger_z)}" '
-                f'size="{_vec(FINGER_HALF_SIZE_M)}" {coll} rgba="{_HAND_RGBA}"/>'
-                for side, sign in (("left", 1.0), ("right", -1.0))
-            ),
-            f'<site name="{p}tcp" pos="0 0 {_f(TCP_OFFSET_M)}" size="0.004"/>',
-            f'<body name="{p}grasp" pos="0 0 {_f(TCP_OFFSET_M)}">',
-            _inertial_xml((0.0, 0.0, 0.0), GRASP_MASS_KG, grasp_inertia),
-            "</body>",
-            "</body>",
-        ]
-        lines += ["</body>"] * (N_JOINTS + 1)  # links 7..1, then the base
-        return "\n".join(lines) + "\n"
 
-    def _capsules_xml(self, link: int) -> list[str]:
-        coll = _collision_attrs()
-        return [
-            f'<geom name="{self.prefix}link{link}_capsule{k}" type="capsule" '
-            f'fromto="{_vec(seg_from + seg_to)}" size="{_f(radius)}" {coll} '
-            f'rgba="{_LINK_RGBA}"/>'
-            for k, ((seg_from, seg_to), radius) in enumerate(LINK_CAPSULES[link])
-        ]
-
-    def actuator_xml(self) -> str:
-        """One torque ``<motor>`` per joint (gear 1, ctrl in [Nm]) for an ``<actuator>``."""
-        return (
-            "\n".join(
-                f'<motor name="{act}" joint="{joint}" gear="1" ctrllimited="true" '
-                f'ctrlrange="{_f(-tau)} {_f(tau)}"/>'
-                for act, joint, tau in zip(self.actuator_names, self.joint_names, TAU_MAX_NM, strict=True)
-            )
-            + "\n"
-        )
-
-
-def standalone_xml(arms: Sequence[PandaArm]) -> str:
-    """A complete model: floor, the given arms with their motors, a "ready" keyframe.
-
-    Options are the cell's: 1 kHz, MuJoCo 4's discrete integrator. The floor is an
-    environment geom (contype 1), so the arms collide with it and not with each other.
-
-    Args:
-        arms: the arms, with pairwise different prefixes.
+def check_arms(arms: Sequence[PandaArm]) -> None:
+    """Raise unless ``arms`` can share one model: at least one arm, prefixes pairwise different.
 
     Raises:
         ValueError: no arms, or two arms sharing a prefix (their names would clash).
@@ -350,20 +238,3 @@ def standalone_xml(arms: Sequence[PandaArm]) -> str:
     prefixes = [arm.prefix for arm in arms]
     if len(set(prefixes)) != len(prefixes):
         raise ValueError(f"arm prefixes {prefixes!r} are invalid: must be pairwise different")
-    bodies = "".join(arm.body_xml() for arm in arms)
-    actuators = "".join(arm.actuator_xml() for arm in arms)
-    # Each arm's body subtree holds exactly its 7 hinges, so qpos follows arm order.
-    qpos = _vec([q for arm in arms for q in arm.keyframe_qpos()])
-    return (
-        '<mujoco model="panda_standalone">\n'
-        '<compiler angle="radian" autolimits="true"/>\n'
-        '<option timestep="0.001" integrator="discrete"/>\n'
-        "<worldbody>\n"
-        '<light name="sun" pos="0 0 3" dir="0 0 -1" directional="true"/>\n'
-        '<geom name="floor" type="plane" size="3 3 0.05" contype="1" conaffinity="1"/>\n'
-        f"{bodies}"
-        "</worldbody>\n"
-        f"<actuator>\n{actuators}</actuator>\n"
-        f'<keyframe>\n<key name="ready" qpos="{qpos}"/>\n</keyframe>\n'
-        "</mujoco>\n"
-    )

@@ -1,8 +1,10 @@
 """The Panda of ``sim.panda`` built with ``mujoco.MjSpec``, MuJoCo's model-editing API.
 
-The same arm as ``PandaArm.body_xml`` / ``actuator_xml`` write (``sim.panda`` stays free
-of mujoco: the view imports it); the numbers go in as the doubles the MJCF text
-round-trips, so both compile to the same model (tests/unit/test_mjspec.py).
+The product's one builder of the arm (``sim.panda`` stays free of mujoco: the view
+imports it). Every body gets an explicit inertial, the identified one; a host spec with
+``compiler.inertiafromgeom`` on would replace it with the capsules'. The MJCF text
+of tests/mjcf_text.py writes the same arm independently, and tests/unit/test_mjspec.py
+holds the two compiled models equal.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from sim.panda import _HAND_RGBA, _LINK_RGBA, PandaArm, hand_inertial_in_hand_frame, standalone_xml
+from sim.panda import _HAND_RGBA, _LINK_RGBA, PandaArm, check_arms, hand_inertial_in_hand_frame
 from sim.panda_data import (
     ARMATURE_KGM2,
     BASE_INERTIAL,
@@ -78,7 +80,7 @@ def _add_capsule(body: mujoco.MjsBody, name: str, seg: _Segment, radius: float, 
 
 
 def add_arm(parent: mujoco.MjsBody, arm: PandaArm) -> mujoco.MjsBody:
-    """``arm`` as a child body subtree of ``parent`` (``PandaArm.body_xml``'s); returns its base."""
+    """``arm`` as a child body subtree of ``parent``: links 0..7, the hand, its sites; returns its base."""
     p = arm.prefix
     link_rgba = [float(v) for v in _LINK_RGBA.split()]
     hand_rgba = [float(v) for v in _HAND_RGBA.split()]
@@ -134,7 +136,7 @@ def add_arm(parent: mujoco.MjsBody, arm: PandaArm) -> mujoco.MjsBody:
 
 
 def add_actuators(spec: mujoco.MjSpec, arm: PandaArm) -> None:
-    """``PandaArm.actuator_xml``'s torque motors of ``arm``, added to ``spec``."""
+    """One torque motor per joint of ``arm`` (gear 1, ctrl in [Nm]), added to ``spec``."""
     for act, joint, tau in zip(arm.actuator_names, arm.joint_names, TAU_MAX_NM, strict=True):
         a = spec.add_actuator(
             name=act,
@@ -148,8 +150,15 @@ def add_actuators(spec: mujoco.MjSpec, arm: PandaArm) -> None:
 
 
 def standalone_spec(arms: Sequence[PandaArm]) -> mujoco.MjSpec:
-    """``standalone_xml``'s model as an uncompiled spec: floor, the arms, their motors, "ready"."""
-    standalone_xml(arms)  # the same checks of the arms
+    """A complete model as an uncompiled spec: floor, the arms, their motors, a "ready" keyframe.
+
+    Options are the cell's: 1 kHz, MuJoCo 4's discrete integrator. The floor is an
+    environment geom (contype 1), so the arms collide with it and not with each other.
+
+    Raises:
+        ValueError: as :func:`sim.panda.check_arms` (no arms, or a prefix shared).
+    """
+    check_arms(arms)
     spec = mujoco.MjSpec()
     spec.modelname = "panda_standalone"
     spec.compiler.degree = False

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from common.errors import ConfigError
-from sim.clips import CLIP_CATALOGUE, FINGER_CLOSE_RAD, ClipSpec, clip_body_xml, clip_spec, env_default_xml
+from sim.clips import CLIP_CATALOGUE, FINGER_CLOSE_RAD, ClipSpec, clip_spec
 from sim.scene import CABLE_VARIANTS
+from tests.mjcf_text import clip_body_xml, env_default_xml
 
 # A clip placed off the origin and turned, so that a frame bug shows.
 CLIP_POS_M = (0.52, -0.06, 0.08)

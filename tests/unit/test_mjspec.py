@@ -2,9 +2,9 @@
 
 ``Cell`` builds its world with ``mujoco.MjSpec`` (sim/model.py). Before that it wrote
 one MJCF string; ``_reference_xml`` below is that builder, kept here only as the
-reference. Both must compile to the same model: every count, every numeric array
-(exactly), every name. A body or geom in another order would change the physics, so
-it fails here too.
+reference, with the clips' and arms' text from tests/mjcf_text.py. Both must compile
+to the same model: every count, every numeric array (exactly), every name. A body or
+geom in another order would change the physics, so it fails here too.
 """
 
 from __future__ import annotations
@@ -18,11 +18,12 @@ import numpy as np
 import pytest
 
 from sim import panda, panda_spec
-from sim.clips import CLIP_CATALOGUE, clip_body_xml, env_default_xml
+from sim.clips import CLIP_CATALOGUE
 from sim.clips_spec import add_clip_body, add_env_default
 from sim.model import cell_spec
 from sim.physics import Cell
 from sim.scene import Scene, load_scene, scene_from_dict
+from tests.mjcf_text import arm_actuator_xml, arm_body_xml, clip_body_xml, env_default_xml, standalone_xml
 from tests.scenes import ONE_FIXTURE_SCENE
 
 
@@ -68,7 +69,7 @@ def _reference_xml(cell: Cell) -> str:
     <geom name="floor" type="plane" size="2 2 0.1" contype="1" conaffinity="0"/>
     <geom name="board" class="clipfix_env" type="box" size="{hx} {hy} {b.thickness_m / 2}"
           pos="{board_pos}" rgba="0.55 0.45 0.3 1"/>
-    {"".join(a.body_xml() for a in arms.values())}
+    {"".join(arm_body_xml(a) for a in arms.values())}
     {clips}
     <flexcomp name="cable" type="grid" dim="1" count="{n + 1} 1 1"
               spacing="{spacing:.6g} {spacing:.6g} {spacing:.6g}"
@@ -86,7 +87,7 @@ def _reference_xml(cell: Cell) -> str:
     {"".join(eqs)}
   </equality>
   <actuator>
-    {"".join(a.actuator_xml() for a in arms.values())}
+    {"".join(arm_actuator_xml(a) for a in arms.values())}
   </actuator>
 </mujoco>"""
 
@@ -157,7 +158,7 @@ def test_standalone_arms_from_the_spec_equal_the_mjcf_text() -> None:
         panda.PandaArm("left_", (0.1, -0.35, 0.02), 0.3),
         panda.PandaArm("right_", (0.1, 0.35, 0.02), -2.5),
     ]
-    want = mujoco.MjModel.from_xml_string(panda.standalone_xml(arms))
+    want = mujoco.MjModel.from_xml_string(standalone_xml(arms))
     got = panda_spec.standalone_spec(arms).compile()
     assert_same_model(got, want)
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from sim import panda
+from tests.mjcf_text import standalone_xml
 
 SEED = 20190
 N_RANDOM_CONFIGS = 20
@@ -29,7 +30,7 @@ RIGHT = panda.PandaArm(prefix="right_", base_pos=(0.1, 0.35, 0.02), base_yaw_rad
 
 
 def _compile(arms: list[panda.PandaArm]) -> tuple[mujoco.MjModel, mujoco.MjData]:
-    model = mujoco.MjModel.from_xml_string(panda.standalone_xml(arms))
+    model = mujoco.MjModel.from_xml_string(standalone_xml(arms))
     return model, mujoco.MjData(model)
 
 
@@ -279,7 +280,7 @@ def test_two_arms_with_different_prefixes_and_bases_compile_without_name_clashes
 
 def test_arms_sharing_a_prefix_are_rejected() -> None:
     with pytest.raises(ValueError, match="pairwise different"):
-        panda.standalone_xml([LEFT, panda.PandaArm(prefix="left_")])
+        standalone_xml([LEFT, panda.PandaArm(prefix="left_")])
 
 
 @pytest.mark.parametrize("prefix", ["left arm", 'a"b', "<x>"])
