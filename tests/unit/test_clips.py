@@ -1,4 +1,4 @@
-"""The clip catalogue, its validation, and the MJCF each clip compiles to."""
+"""The clip catalogue, its validation, and the model each clip compiles to (sim.clips_spec)."""
 
 from __future__ import annotations
 
@@ -13,15 +13,15 @@ import pytest
 
 from common.errors import ConfigError
 from sim.clips import CLIP_CATALOGUE, FINGER_CLOSE_RAD, ClipSpec, clip_spec
+from sim.clips_spec import add_clip_body, add_env_default
 from sim.scene import CABLE_VARIANTS
-from tests.mjcf_text import clip_body_xml, env_default_xml
 
 # A clip placed off the origin and turned, so that a frame bug shows.
 CLIP_POS_M = (0.52, -0.06, 0.08)
 CLIP_YAW_RAD = -math.pi / 2
 # The clip body's pose is written with 6-9 significant digits [m], [-].
 FRAME_TOL = 1e-6
-# The MJCF places the finger plates from angles and offsets rounded to 6
+# The builder places the finger plates from angles and offsets rounded to 6
 # significant digits, and a tilted plate's corner reaches past the throat line
 # by a few tens of micrometres; a throat off by more than this is a geometry
 # bug [m].
@@ -34,23 +34,31 @@ GEOMS_OF_KIND = {
 }
 
 
-def tiny_model(clips: Mapping[str, str | ClipSpec], option: str = "") -> tuple[mujoco.MjModel, mujoco.MjData]:
+def tiny_model(
+    clips: Mapping[str, str | ClipSpec], weightless: bool = False
+) -> tuple[mujoco.MjModel, mujoco.MjData]:
     """Compile clips (fixture name -> catalogue name, or a spec) in an otherwise empty world.
 
-    The host sets ``angle="radian"`` as sim/physics.py does: the clip MJCF writes
-    hinge ranges and plate eulers in radians and relies on it. ``option``: an
-    ``<option .../>`` element for the world, if any.
+    Built as the cell builds them (sim.clips_spec), in a host that uses radians as
+    sim/model.py's does: hinge ranges and plate eulers are in radians. ``weightless``:
+    no gravity, MuJoCo 4's discrete integrator (the cell's).
     """
-    bodies = "".join(
-        clip_body_xml(fixture, CLIP_CATALOGUE[c] if isinstance(c, str) else c, CLIP_POS_M, CLIP_YAW_RAD)
-        for fixture, c in clips.items()
-    )
-    xml = (
-        f'<mujoco><compiler angle="radian" autolimits="true"/>{option}'
-        f"<default>{env_default_xml()}</default>"
-        f"<worldbody>{bodies}</worldbody></mujoco>"
-    )
-    model = mujoco.MjModel.from_xml_string(xml)
+    ms = mujoco.MjSpec()
+    ms.compiler.degree = False
+    if weightless:
+        ms.option.gravity = [0.0, 0.0, 0.0]
+        ms.option.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
+    env = add_env_default(ms)
+    for fixture, c in clips.items():
+        add_clip_body(
+            ms.worldbody,
+            env,
+            fixture,
+            CLIP_CATALOGUE[c] if isinstance(c, str) else c,
+            CLIP_POS_M,
+            CLIP_YAW_RAD,
+        )
+    model = ms.compile()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     return model, data
@@ -60,7 +68,7 @@ def names(model: mujoco.MjModel, obj: mujoco.mjtObj, count: int) -> list[str]:
     return [mujoco.mj_id2name(model, obj, i) or "" for i in range(count)]
 
 
-# --------------------------------------------------------------------------- MJCF
+# --------------------------------------------------------------------------- model
 
 
 @pytest.mark.parametrize("clip", CLIP_NAMES)
@@ -251,7 +259,7 @@ def test_clip_spec_of_an_unknown_name_lists_the_valid_names() -> None:
 # --------------------------------------------------------------------- preload, friction
 def _rest_angles(spec: ClipSpec) -> np.ndarray:
     """Both finger angles of ``spec`` after a second at rest, weightless [rad]."""
-    model, data = tiny_model({"P": spec}, '<option gravity="0 0 0" integrator="discrete"/>')
+    model, data = tiny_model({"P": spec}, weightless=True)
     for _ in range(1000):
         mujoco.mj_step(model, data)
     return data.qpos.copy()
@@ -272,5 +280,7 @@ def test_without_preload_a_finger_rests_where_it_was_built() -> None:
 
 def test_each_clip_geom_carries_the_clip_friction_with_priority_over_the_cable() -> None:
     spec = dataclasses.replace(CLIP_CATALOGUE["C1"], friction=0.55)
-    xml = clip_body_xml("P", spec, CLIP_POS_M, CLIP_YAW_RAD)
-    assert xml.count("<geom ") == xml.count('priority="1" friction="0.55 ')
+    model, _ = tiny_model({"P": spec})
+    assert model.ngeom > 0
+    np.testing.assert_array_equal(model.geom_priority, 1)
+    np.testing.assert_array_equal(model.geom_friction, [[0.55, 0.005, 0.0001]] * model.ngeom)

@@ -1,4 +1,4 @@
-"""Tests of sim/panda.py: the MJCF arm against the published kinematics and dynamics."""
+"""Tests of sim/panda.py: the arm model (sim.panda_spec) against the published kinematics and dynamics."""
 
 from __future__ import annotations
 
@@ -8,12 +8,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim import panda
-from tests.mjcf_text import standalone_xml
+from sim import panda, panda_spec
 
 SEED = 20190
 N_RANDOM_CONFIGS = 20
-# The MJCF carries the DH numbers at full double precision, so poses agree to
+# The model carries the DH numbers at full double precision, so poses agree to
 # round-off [m] (and dimensionless for rotation matrix entries).
 POSE_TOL = 1e-9
 # Gravity torques from MuJoCo against the hand-rolled reference [Nm].
@@ -30,7 +29,7 @@ RIGHT = panda.PandaArm(prefix="right_", base_pos=(0.1, 0.35, 0.02), base_yaw_rad
 
 
 def _compile(arms: list[panda.PandaArm]) -> tuple[mujoco.MjModel, mujoco.MjData]:
-    model = mujoco.MjModel.from_xml_string(standalone_xml(arms))
+    model = panda_spec.standalone_spec(arms).compile()
     return model, mujoco.MjData(model)
 
 
@@ -280,7 +279,12 @@ def test_two_arms_with_different_prefixes_and_bases_compile_without_name_clashes
 
 def test_arms_sharing_a_prefix_are_rejected() -> None:
     with pytest.raises(ValueError, match="pairwise different"):
-        standalone_xml([LEFT, panda.PandaArm(prefix="left_")])
+        panda.check_arms([LEFT, panda.PandaArm(prefix="left_")])
+
+
+def test_a_model_without_arms_is_rejected_before_it_is_built() -> None:
+    with pytest.raises(ValueError, match="at least one"):
+        panda_spec.standalone_spec([])
 
 
 @pytest.mark.parametrize("prefix", ["left arm", 'a"b', "<x>"])
