@@ -6,7 +6,8 @@ spec's ``<flexcomp>``) whose ends are held by ``connect`` equalities. Elements a
 added in the order the former MJCF text listed them, so bodies, geoms, joints and
 equalities keep their indices, and the numbers the text rounded (the cable's
 placement, every clip dimension) are rounded the same way: the compiled model is the
-one the text compiled to, array for array (tests/unit/test_mjspec.py).
+one the text compiled to, array for array (tests/unit/test_mjspec.py, against the
+text kept in tests/mjcf_text.py).
 """
 
 from __future__ import annotations
