@@ -273,17 +273,7 @@ class BusCommander:
         truth: ClipTruth | None = None
         deadline = time.monotonic() + TICK_TIMEOUT_S
         while len(states) < len(ARMS) or truth is None:
-            try:
-                m = self._ticks.get(timeout=POLL_S)
-            except queue.Empty:
-                _check(children)
-                if time.monotonic() > deadline:
-                    raise LiveError(
-                        f"no arm states and truth of tick {n} within {TICK_TIMEOUT_S:g} s"
-                    ) from None
-                continue
-            if m.seq > n:
-                raise LiveError(f"the sim went on to tick {m.seq} without the commander's ack of {n}")
+            m = self._next_of_tick(n, children, deadline, "no arm states and truth")
             if m.seq < n:
                 raise LiveError(f"tick {m.seq} came again at tick {n}")
             if isinstance(m, ArmState):
@@ -299,17 +289,7 @@ class BusCommander:
         truth: ClipTruth | None = None
         deadline = time.monotonic() + TICK_TIMEOUT_S
         while due > 0 or truth is None:
-            try:
-                m = self._ticks.get(timeout=POLL_S)
-            except queue.Empty:
-                _check(children)
-                if time.monotonic() > deadline:
-                    raise LiveError(
-                        f"no truth and {due} more arm states of tick {n} within {TICK_TIMEOUT_S:g} s"
-                    ) from None
-                continue
-            if m.seq > n:
-                raise LiveError(f"the sim went on to tick {m.seq} without the commander's ack of {n}")
+            m = self._next_of_tick(n, children, deadline, f"no truth and {due} more arm states")
             if isinstance(m, ArmState):
                 due -= 1
                 old = self._held.get(m.arm)
@@ -318,6 +298,25 @@ class BusCommander:
             elif isinstance(m, ClipTruth):
                 truth = m
         return dict(self._held), truth
+
+    def _next_of_tick(self, n: int, children: list[Child], deadline: float, missing: str) -> Message:
+        """The next arm state or truth the sim sends while this commander waits at tick ``n``.
+
+        Raises:
+            LiveError: nothing came by ``deadline`` (the message says what was ``missing``), or the
+                sim went on past ``n`` without this commander's ack.
+        """
+        while True:
+            try:
+                m = self._ticks.get(timeout=POLL_S)
+            except queue.Empty:
+                _check(children)
+                if time.monotonic() > deadline:
+                    raise LiveError(f"{missing} of tick {n} within {TICK_TIMEOUT_S:g} s") from None
+                continue
+            if m.seq > n:
+                raise LiveError(f"the sim went on to tick {m.seq} without the commander's ack of {n}")
+            return m
 
     def _record(self, phase: int, states: dict[str, ArmState], truth: ClipTruth) -> None:
         ci = truth.clips.index(self.fixture)

@@ -17,24 +17,27 @@ from services.tools.experiment.trials import FC_SWEEP_N, Setting
 
 LABEL = {"fc": "F_c", "dfdt": "df_c/dt", "cci": "rho_c (ours)", "cusum": "CUSUM"}
 ORDER = ("fc", "dfdt", "cci", "cusum")  # the paper's column order, then ours beyond it
+
+
+def _per_column(columns: tuple[str, ...], counts: dict[str, dict[str, tuple[int, ...]]]) -> dict[str, Any]:
+    """``counts`` (detector -> row -> one count per column) as detector -> row -> column -> count."""
+    return {
+        d: {row: dict(zip(columns, n, strict=True)) for row, n in rows.items()} for d, rows in counts.items()
+    }
+
+
 # The paper's counts out of 10 (Chen et al., Tables I and II); CUSUM is not in the paper.
 PAPER: dict[str, dict[str, dict[str, dict[str, int]]]] = {
-    "I": {
-        "fc": {"linear": {"P1": 10, "P2": 10, "P3": 9}, "log": {"P1": 10, "P2": 10, "P3": 9},
-               "exp": {"P1": 10, "P2": 1, "P3": 4}},
-        "dfdt": {"linear": {"P1": 10, "P2": 10, "P3": 9}, "log": {"P1": 10, "P2": 10, "P3": 5},
-                 "exp": {"P1": 9, "P2": 1, "P3": 2}},
-        "cci": {"linear": {"P1": 10, "P2": 10, "P3": 9}, "log": {"P1": 10, "P2": 10, "P3": 9},
-                "exp": {"P1": 10, "P2": 10, "P3": 5}},
-    },
-    "II": {
-        "fc": {"L": {"C1": 10, "C2": 0, "U1": 10}, "M": {"C1": 10, "C2": 0, "U1": 10},
-               "S": {"C1": 4, "C2": 0, "U1": 0}},
-        "dfdt": {"L": {"C1": 10, "C2": 10, "U1": 10}, "M": {"C1": 10, "C2": 10, "U1": 10},
-                 "S": {"C1": 4, "C2": 0, "U1": 0}},
-        "cci": {"L": {"C1": 10, "C2": 10, "U1": 10}, "M": {"C1": 10, "C2": 10, "U1": 10},
-                "S": {"C1": 10, "C2": 10, "U1": 0}},
-    },
+    "I": _per_column(("P1", "P2", "P3"), {
+        "fc": {"linear": (10, 10, 9), "log": (10, 10, 9), "exp": (10, 1, 4)},
+        "dfdt": {"linear": (10, 10, 9), "log": (10, 10, 5), "exp": (9, 1, 2)},
+        "cci": {"linear": (10, 10, 9), "log": (10, 10, 9), "exp": (10, 10, 5)},
+    }),
+    "II": _per_column(("C1", "C2", "U1"), {
+        "fc": {"L": (10, 0, 10), "M": (10, 0, 10), "S": (4, 0, 0)},
+        "dfdt": {"L": (10, 10, 10), "M": (10, 10, 10), "S": (4, 0, 0)},
+        "cci": {"L": (10, 10, 10), "M": (10, 10, 10), "S": (10, 10, 0)},
+    }),
 }  # fmt: skip
 
 
