@@ -202,7 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=48,
         help="fresh cells, one clip fixing each (default 48: about 125 reactions, ~10 min, so "
-        "that the p99 is not simply the largest: of 63, one VM stall alone decided it)",
+        "that the p99 is not simply the largest, which one stall of the machine can decide)",
     )
     y.add_argument(
         "--fixture",

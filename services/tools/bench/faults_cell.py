@@ -46,8 +46,8 @@ class Observer:
     """Everything the scenarios look at, from the bus (thread-safe).
 
     The 1 kHz keys wait in latest-value inboxes and are decoded only when a
-    scenario looks (``pull``): decoding 3000 messages a second in callbacks
-    here took a CPU from the processes under test.
+    scenario looks (``pull``), so that this process does not decode 3000
+    messages a second in callbacks on the CPUs the processes under test run on.
     """
 
     def __init__(self, bus: ZenohBus, keys: Keys) -> None:

@@ -65,7 +65,7 @@ def cmd_live(args: argparse.Namespace, table: str) -> bool:
             else:
                 jobs.append((s, k, args.seed, p))
     # A live trial's sim, estimator and commander take turns on the clock, so trials side by side
-    # fill the CPUs (docs/performance.md: two workers beat one on 2 cores).
+    # fill the CPUs.
     workers = args.workers or os.cpu_count() or 1
     t0 = time.perf_counter()
     bar = progress(len(rows) + len(jobs), len(rows), f"table {table} live")
