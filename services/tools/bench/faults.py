@@ -25,7 +25,13 @@ functions (``tests/e2e/test_faults.py``).
   detection success stays within 10 points, and the estimator counts the gaps.
 - ``force-limit``: a commander pushes an arm 25 N (plus a 10 N spring) down
   onto the board. The sim's force limit (30 N for 5 ms) holds it and reports it.
+
+The pieces: ``faults_cell`` (a fresh cell, its observer and the waits that bring it to
+its fault), ``faults_scenarios`` (one function per scenario, with its checks), and here
+the table of scenarios and the run over them.
 """
+
+from __future__ import annotations
 
 import signal
 import time

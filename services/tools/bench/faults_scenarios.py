@@ -22,12 +22,7 @@ import numpy as np
 from common.frames import quat_to_mat
 from common.renewal import RENEW_EVERY_S, Renewer
 from common.setpoints import mp_command
-from common.wire.messages import (
-    ArmState,
-    GripperCommand,
-    MPCommand,
-    decode,
-)
+from common.wire.messages import ArmState, GripperCommand, MPCommand, decode
 from common.wire.record import RecordReader
 from common.wire.vocabulary import ARM_NAMES as ARMS
 from common.wire.vocabulary import Role

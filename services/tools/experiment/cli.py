@@ -37,11 +37,7 @@ from services.tools.experiment.pool import run_trials
 from services.tools.experiment.protocol import protocol_of
 from services.tools.experiment.table3 import cmd_table3, kept_launch
 from services.tools.experiment.tables import cmd_fig5, cmd_table
-from services.tools.experiment.trials import (
-    PROFILES,
-    group_delay_s,
-    table_settings,
-)
+from services.tools.experiment.trials import PROFILES, group_delay_s, table_settings
 
 __all__ = ["EXIT_LIVE_DIFFERS", "build_parser", "detect", "kept_launch", "main"]
 
