@@ -17,9 +17,11 @@ import argparse
 import ctypes
 import gc
 import logging
+import math
 import os
 import platform
 import sys
+from collections.abc import Callable
 
 from common.errors import ConfigError
 
@@ -40,6 +42,32 @@ BACKGROUND_NICE = 10
 # or nothing for a process in the root group (one whose session was never made by setsid).
 AUTOGROUP_FILE = "/proc/self/autogroup"
 NICE_MAX = 19
+
+
+def int_at_least(low: int) -> Callable[[str], int]:
+    """An argparse ``type`` for an integer of at least ``low``: anything else is argparse's exit 2."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+
+    return parse
+
+
+def positive_float(text: str) -> float:
+    """An argparse ``type`` for a finite number above 0: anything else is argparse's exit 2."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
 
 
 def add_log_level(parser: argparse.ArgumentParser) -> None:

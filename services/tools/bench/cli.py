@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from common.bus import BusConfig, ZenohBus, add_bus_arguments
+from common.cli import int_at_least, positive_float
 from common.wire.keys import Keys
 from services.launch.processes import free_port
 from services.tools.bench.system import DEFAULT_FIXTURES, MATCH_WINDOW_MS, RUN_TIMEOUT_S
@@ -171,8 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="what", required=True)
     s = sub.add_parser("sim", help="simulator real-time factor and 1 kHz pacing")
     s.add_argument("--scene", default=None)
-    s.add_argument("--ticks", type=int, default=5000, help="free-running ticks (default 5000)")
-    s.add_argument("--paced-s", type=float, default=20.0, help="paced run length [s] (default 20)")
+    s.add_argument("--ticks", type=int_at_least(1), default=5000, help="free-running ticks (default 5000)")
+    s.add_argument("--paced-s", type=positive_float, default=20.0, help="paced run length [s] (default 20)")
     s.add_argument("--json", action="store_true", help="print one JSON document")
     s.add_argument(
         "--rt-priority",
@@ -181,9 +182,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="SCHED_FIFO priority of the paced loop (0: none)",
     )
     e = sub.add_parser("estimator", help="estimator core cost, bus latency, throughput, memory")
-    e.add_argument("--samples", type=int, default=200_000, help="core samples timed (default 200000)")
-    e.add_argument("--hour-ticks", type=int, default=3_600_000, help="ticks for the memory run (1 h)")
-    e.add_argument("--bus-s", type=float, default=10.0, help="seconds of bus latency (default 10)")
+    e.add_argument(
+        "--samples", type=int_at_least(1), default=200_000, help="core samples timed (default 200000)"
+    )
+    e.add_argument(
+        "--hour-ticks", type=int_at_least(2), default=3_600_000, help="ticks for the memory run (1 h)"
+    )
+    e.add_argument("--bus-s", type=positive_float, default=10.0, help="seconds of bus latency (default 10)")
     e.add_argument(
         "--share-cpus",
         action="store_true",
@@ -194,12 +199,12 @@ def build_parser() -> argparse.ArgumentParser:
         "detect",
         help="every detector on the same simulated trials (Tables I, II; clipfix-experiment has more)",
     )
-    t.add_argument("--trials", type=int, default=3, help="trials per setting (the paper: 10)")
+    t.add_argument("--trials", type=int_at_least(1), default=3, help="trials per setting (the paper: 10)")
     t.add_argument("--json", action="store_true", help="print one JSON document")
     y = sub.add_parser("system", help="contact event -> MP switch applied in the sim, real processes")
     y.add_argument(
         "--runs",
-        type=int,
+        type=int_at_least(1),
         default=48,
         help="fresh cells, one clip fixing each (default 48: about 125 reactions, ~10 min, so "
         "that the p99 is not simply the largest, which one stall of the machine can decide)",
@@ -218,13 +223,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     y.add_argument(
         "--run-timeout-s",
-        type=float,
+        type=positive_float,
         default=RUN_TIMEOUT_S,
         help=f"one supervisor run [s] (default {RUN_TIMEOUT_S:g})",
     )
     y.add_argument(
         "--match-window-ms",
-        type=float,
+        type=positive_float,
         default=MATCH_WINDOW_MS,
         help=f"an MP switch later than this after an event is not its reaction (default {MATCH_WINDOW_MS:g})",
     )
@@ -258,7 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     f.add_argument("--json", action="store_true", help="print one JSON document")
     k = sub.add_parser("_sink", help=argparse.SUPPRESS)
-    k.add_argument("--seconds", type=float, default=60.0)
+    k.add_argument("--seconds", type=positive_float, default=60.0)
     add_bus_arguments(k, default_connect=())
     return p
 

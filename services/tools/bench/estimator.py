@@ -133,15 +133,18 @@ def _rss_kib() -> int:
 
 def bench_throughput_and_memory(hour_ticks: int) -> dict[str, Any]:
     asm, est = TickAssembler(), ContactEstimator()
-    minute = 60_000
-    secs = _feed(minute, asm, est)
+    minute = min(60_000, hour_ticks // 2)
+    first = _feed(minute, asm, est)
     rss_minute = _rss_kib()
-    secs += _feed(hour_ticks - minute, asm, est, start=minute)
+    middle = _feed(hour_ticks - 2 * minute, asm, est, start=minute)
+    last = _feed(minute, asm, est, start=hour_ticks - minute)  # the same work, late in the run
     rss_hour = _rss_kib()
     return {
         "ticks": hour_ticks,
         "simulated_s": hour_ticks / 1000.0,
-        "assembler_and_core_ticks_per_s": round(hour_ticks / secs),
+        "assembler_and_core_ticks_per_s": round(hour_ticks / (first + middle + last)),
+        "us_per_tick_first_minute": round(first / minute * 1e6, 2),
+        "us_per_tick_last_minute": round(last / minute * 1e6, 2),
         "rss_after_1_min_kib": rss_minute,
         "rss_after_run_kib": rss_hour,
         "rss_growth_kib": rss_hour - rss_minute,
