@@ -16,6 +16,19 @@ from dataclasses import dataclass, field
 from typing import TextIO
 
 from common.bus import PARENT_PID_ENV
+from services.launch.cpus import keep_cpu_for_the_sim, sim_cpu_args
+
+__all__ = [
+    "EXPLICIT_PORTS",
+    "STOP_TIMEOUT_S",
+    "Child",
+    "free_port",
+    "keep_cpu_for_the_sim",  # CPU placement lives in services.launch.cpus; its callers import it here too
+    "python_module",
+    "sim_cpu_args",
+    "spawn",
+    "stop_all",
+]
 
 STOP_TIMEOUT_S = 5.0
 
@@ -42,32 +55,6 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # all taken: let the kernel pick
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
-
-
-def keep_cpu_for_the_sim() -> int | None:
-    """Confine this process (and the children it starts next) to all CPUs but one; return that one.
-
-    The sim takes the kept CPU for itself (``clipfix-sim --cpu``): its 1 kHz
-    loop and its own bus threads, which take the estimator's events in. The
-    estimator, the supervisor, the vision stub and this process share the
-    rest. On two cores this is what holds the loop's tick: measured with
-    ``clipfix-bench system``. The last allowed CPU is kept. None (and nothing
-    changed) with fewer than two CPUs or where Linux affinity is not available.
-    """
-    try:
-        allowed = sorted(os.sched_getaffinity(0))
-        if len(allowed) < 2:
-            return None
-        os.sched_setaffinity(0, allowed[:-1])
-    except (AttributeError, OSError):
-        return None
-    return allowed[-1]
-
-
-def sim_cpu_args(cpu: int | None) -> list[str]:
-    """The sim's arguments for the CPU kept for it (none for None): it runs there alone and
-    spins between ticks (``--pacing spin``), which costs no one else a cycle."""
-    return [] if cpu is None else ["--cpu", str(cpu), "--pacing", "spin"]
 
 
 def python_module(module: str, *args: str) -> list[str]:

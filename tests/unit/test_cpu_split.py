@@ -16,7 +16,7 @@ from services.launch import cli as launch
 
 # Run in a child: the split changes the calling process's affinity for good.
 SPLIT = (
-    "import json, os; from services.launch.processes import keep_cpu_for_the_sim; "
+    "import json, os; from services.launch.cpus import keep_cpu_for_the_sim; "
     "kept = keep_cpu_for_the_sim(); print(json.dumps([kept, sorted(os.sched_getaffinity(0))]))"
 )
 
