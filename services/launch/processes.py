@@ -36,8 +36,8 @@ STOP_TIMEOUT_S = 5.0
 # Ports picked for explicit listeners lie below Linux's ephemeral range (32768-60999):
 # a port the kernel handed out and took back is soon handed to the next
 # ephemeral bind, and every zenoh peer session listens on one (its default
-# ``tcp/127.0.0.1:0``); an e2e sim once lost its port to such a session in the
-# moment between the pick and its own bind.
+# ``tcp/127.0.0.1:0``), so a listener could lose its port to such a session
+# in the moment between the pick and its own bind.
 EXPLICIT_PORTS = (20000, 32000)
 
 
