@@ -44,6 +44,23 @@ AUTOGROUP_FILE = "/proc/self/autogroup"
 NICE_MAX = 19
 
 
+def parser_from_doc(prog: str, doc: str | None, *, epilog_from: int | None = None) -> argparse.ArgumentParser:
+    """A command's parser whose ``--help`` is its module docstring.
+
+    The first paragraph is the description; with ``epilog_from``, the paragraphs
+    from that index on (``-1``: the last alone) follow the options, as written.
+    """
+    paragraphs = (doc or prog).split("\n\n")
+    if epilog_from is None:
+        return argparse.ArgumentParser(prog=prog, description=paragraphs[0])
+    return argparse.ArgumentParser(
+        prog=prog,
+        description=paragraphs[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n\n".join(paragraphs[epilog_from:]),
+    )
+
+
 def int_at_least(low: int) -> Callable[[str], int]:
     """An argparse ``type`` for an integer of at least ``low``: anything else is argparse's exit 2."""
 

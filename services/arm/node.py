@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from common.bus import add_bus_arguments
-from common.cli import add_log_level
+from common.cli import add_log_level, parser_from_doc
 from common.errors import ConfigError
 from common.node import Exit, Node, Running, Setup, add_cell_argument, run_node
 from common.primitives import ARMS
@@ -51,7 +51,7 @@ REALTIME = ("enforce", "ignore")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="clipfix-arm", description=__doc__.split("\n\n")[0])
+    p = parser_from_doc("clipfix-arm", __doc__)
     p.add_argument("--robot", required=True, help="the robot's FCI address (host name or IP)")
     p.add_argument("--arm", required=True, choices=ARMS, help="which arm of the cell this robot is")
     add_cell_argument(p)

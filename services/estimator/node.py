@@ -33,6 +33,7 @@ from common.cli import (
     add_cpu_latency,
     add_log_level,
     freeze_gc,
+    parser_from_doc,
     request_short_slice,
 )
 from common.node import Node, Running, Setup, add_cell_argument, run_node
@@ -318,7 +319,7 @@ def contact_event_of(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="clipfix-estimator", description=__doc__.split("\n\n")[0])
+    p = parser_from_doc("clipfix-estimator", __doc__)
     add_cell_argument(p)
     d = EstimatorConfig()
     p.add_argument("--window-ms", type=float, default=d.window_s * 1e3, help="Bartlett window [ms]")

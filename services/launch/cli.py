@@ -39,6 +39,7 @@ from pathlib import Path
 
 from common.access import write_credentials
 from common.bus import Shutdown
+from common.cli import parser_from_doc
 from common.errors import ClipFixError
 from services.launch.arguments import (
     CLOCKS,
@@ -100,12 +101,7 @@ logger = logging.getLogger("launch")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="clipfix-launch",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="\n\n".join(__doc__.split("\n\n")[2:]),
-    )
+    p = parser_from_doc("clipfix-launch", __doc__, epilog_from=2)
     add_arguments(p)
     return p
 

@@ -33,7 +33,7 @@ from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 
 from common.bus import add_bus_arguments
-from common.cli import EXIT_WRITE_FAILED, add_log_level
+from common.cli import EXIT_WRITE_FAILED, add_log_level, parser_from_doc
 from common.errors import ConfigError
 from common.files import WriteFailed
 from common.node import Exit, Node, Running, Setup, add_cell_argument, run_node
@@ -158,12 +158,7 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="clipfix-recorder",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog=__doc__.split("\n\n")[-1],
-    )
+    p = parser_from_doc("clipfix-recorder", __doc__, epilog_from=-1)
     add_cell_argument(p)
     p.add_argument("--out", required=True, metavar="FILE", help="record file to create")
     p.add_argument(

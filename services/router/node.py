@@ -28,7 +28,7 @@ import zenoh
 
 from common.access import CredentialSet, Identity, describe, read_users, router_config, write_credentials
 from common.bus import DEFAULT_ENDPOINT, BusConfig, Shutdown
-from common.cli import add_log_level, refuse, start_logging
+from common.cli import add_log_level, parser_from_doc, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.node import add_cell_argument
 from common.wire.keys import Keys
@@ -73,12 +73,7 @@ def client_args(endpoint: str, credentials: CredentialSet, identity: Identity) -
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog=PROG,
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="\n\n".join(__doc__.split("\n\n")[1:]),
-    )
+    p = parser_from_doc(PROG, __doc__, epilog_from=1)
     sub = p.add_subparsers(dest="cmd", required=True)
     run = sub.add_parser("run", help="run the router")
     config = sub.add_parser("config", help="print the router's zenoh configuration (JSON) and exit")

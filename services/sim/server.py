@@ -29,7 +29,7 @@ from contextlib import ExitStack
 from dataclasses import dataclass
 
 from common.bus import DEFAULT_ENDPOINT, Shutdown, add_bus_arguments
-from common.cli import CpuLatencyRequest, add_cpu_latency, add_log_level
+from common.cli import CpuLatencyRequest, add_cpu_latency, add_log_level, parser_from_doc
 from common.errors import ConfigError
 from common.faults import FaultRates, add_fault_arguments, fault_rates
 from common.node import Node, Running, Setup, add_cell_argument, run_node
@@ -68,7 +68,7 @@ SIM_ROLE = Role.SIM
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="clipfix-sim", description=__doc__.split("\n\n")[0])
+    p = parser_from_doc("clipfix-sim", __doc__)
     p.add_argument("--scene", help="scene TOML file (default: the built-in Table III board)")
     add_cell_argument(p)
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default: 0)")

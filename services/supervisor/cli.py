@@ -26,7 +26,14 @@ import threading
 import time
 
 from common.bus import BusConfig, Shutdown, ZenohBus, add_bus_arguments
-from common.cli import EXIT_WRITE_FAILED, add_log_level, refuse, run_in_background, start_logging
+from common.cli import (
+    EXIT_WRITE_FAILED,
+    add_log_level,
+    parser_from_doc,
+    refuse,
+    run_in_background,
+    start_logging,
+)
 from common.errors import ClipFixError
 from common.wire.keys import Keys
 from common.wire.messages import SupervisorStatus
@@ -41,12 +48,7 @@ logger = logging.getLogger("clipfix.supervisor")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="clipfix-supervisor",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog=__doc__.split("\n\n")[-1],
-    )
+    p = parser_from_doc("clipfix-supervisor", __doc__, epilog_from=-1)
     sub = p.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run the scene's route (or one fixture) against a running cell")
     r.add_argument("--fixture", default=None, help="only this fixture (the cable must start there)")

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common.bus import BusConfig, ZenohBus, add_bus_arguments
+from common.cli import parser_from_doc
 from common.errors import ClipFixError
 from common.frames import quat_to_mat
 from common.primitives import FixtureFrame, SkillParams, object_coords, set_points
@@ -270,7 +271,7 @@ def _hands_y(obs: Observer, frame: FixtureFrame) -> dict[str, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="clipfix-demo", description=__doc__.split("\n\n")[0])
+    p = parser_from_doc("clipfix-demo", __doc__)
     p.add_argument("--scene", help="scene TOML file (default: the built-in Table III board)")
     p.add_argument("--fixture", default="P4", help="fixture to push into (default: P4)")
     p.add_argument("--height-mm", type=float, default=0.0, help="hand height x_h^z above the design height")

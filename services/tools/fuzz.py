@@ -45,7 +45,7 @@ import msgpack
 import numpy as np
 
 from common.bus import Bus, BusConfig, ZenohBus, add_bus_arguments
-from common.cli import add_log_level, refuse, start_logging
+from common.cli import add_log_level, parser_from_doc, refuse, start_logging
 from common.errors import ClipFixError, ConfigError
 from common.node import add_cell_argument
 from common.primitives import ARMS
@@ -410,7 +410,7 @@ class _RawPublisher:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="clipfix-fuzz", description=__doc__.split("\n\n")[0])
+    p = parser_from_doc("clipfix-fuzz", __doc__)
     add_cell_argument(p)
     p.add_argument("--count", type=int, default=COUNT, help=f"payloads to send (default {COUNT})")
     p.add_argument(

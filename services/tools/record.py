@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from common.cli import EXIT_WRITE_FAILED, add_log_level, refuse, start_logging
+from common.cli import EXIT_WRITE_FAILED, add_log_level, parser_from_doc, refuse, start_logging
 from common.errors import ClipFixError
 from common.files import WriteFailed
 from common.wire.record_mcap import McapRecordWriter
@@ -89,12 +89,7 @@ def export_mcap(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog=PROG,
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="\n\n".join(__doc__.split("\n\n")[1:]),
-    )
+    p = parser_from_doc(PROG, __doc__, epilog_from=1)
     add_log_level(p)
     sub = p.add_subparsers(dest="command", required=True)
     e = sub.add_parser("export", help="convert a recording to MCAP")

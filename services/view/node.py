@@ -44,7 +44,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from common.bus import Bus, Inbox, add_bus_arguments
-from common.cli import add_log_level, run_in_background
+from common.cli import add_log_level, parser_from_doc, run_in_background
 from common.errors import ClipFixError, ConfigError, MessageError
 from common.node import Exit, Node, Running, Setup, add_cell_argument, run_node
 from common.throttle import ThrottledLog
@@ -348,12 +348,7 @@ class ViewNode:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="clipfix-view",
-        description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="\n\n".join(__doc__.split("\n\n")[1:]),
-    )
+    p = parser_from_doc("clipfix-view", __doc__, epilog_from=1)
     add_cell_argument(p)
     p.add_argument(
         "--scene", help="the cell's scene TOML file, for its board and clips (default: the built-in one)"

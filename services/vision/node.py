@@ -30,7 +30,7 @@ from contextlib import ExitStack
 import numpy as np
 
 from common.bus import Bus, add_bus_arguments
-from common.cli import add_log_level, run_in_background
+from common.cli import add_log_level, parser_from_doc, run_in_background
 from common.clock import ClockFollower
 from common.errors import ConfigError
 from common.node import Node, Running, Setup, add_cell_argument, run_node
@@ -156,7 +156,7 @@ class VisionNode:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="clipfix-vision", description=__doc__.split("\n\n")[0])
+    p = parser_from_doc("clipfix-vision", __doc__)
     d = VisionConfig()
     add_cell_argument(p)
     p.add_argument(

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from common.bus import BusConfig, ZenohBus, add_bus_arguments
-from common.cli import int_at_least, positive_float
+from common.cli import int_at_least, parser_from_doc, positive_float
 from common.wire.keys import Keys
 from services.launch.processes import free_port
 from services.tools.bench.system import DEFAULT_FIXTURES, MATCH_WINDOW_MS, RUN_TIMEOUT_S
@@ -168,7 +168,7 @@ def cmd_sink(args: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="clipfix-bench", description=__doc__.split("\n\n")[0])
+    p = parser_from_doc("clipfix-bench", __doc__)
     sub = p.add_subparsers(dest="what", required=True)
     s = sub.add_parser("sim", help="simulator real-time factor and 1 kHz pacing")
     s.add_argument("--scene", default=None)

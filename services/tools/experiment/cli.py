@@ -25,7 +25,7 @@ import sys
 import tempfile
 from typing import Any
 
-from common.cli import EXIT_WRITE_FAILED
+from common.cli import EXIT_WRITE_FAILED, parser_from_doc
 from common.errors import ConfigError
 from common.faults import add_fault_arguments
 from common.files import WriteFailed
@@ -78,7 +78,7 @@ def detect(trials: int, workers: int | None = None) -> dict[str, Any]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="clipfix-experiment", description=__doc__.split("\n\n")[0])
+    p = parser_from_doc("clipfix-experiment", __doc__)
     p.add_argument("what", choices=("table1", "table2", "table3", "fig5", "all"))
     p.add_argument(
         "--trials", type=int, default=10, help="trials per table cell (default 10, as in the paper)"
