@@ -73,15 +73,6 @@ class ZTest:
         sigma = self.stats.std
         return sigma if sigma >= self.floor else self.floor
 
-    def armed(self) -> bool:
-        """Whether the warm-up is over and the statistics can test a sample."""
-        return self.seen >= self._need and self.stats.n > 1
-
-    def learn(self, x: float) -> None:
-        """Add ``x`` to the statistics once it was tested."""
-        self.stats.push(x)
-        self.seen += 1
-
     def skip(self, x: float, z: float) -> bool:
         """Whether ``x`` falls in a freeze (and is neither tested nor learnt)."""
         if not self.frozen:
@@ -100,13 +91,16 @@ class ZTest:
             return 0
         st = self.stats
         verdict = 0
-        if self.armed():
+        # Armed once the warm-up is over; then x is learnt. Spelled out, not called:
+        # this runs on every 1 kHz tick, where each call costs.
+        if self.seen >= self._need and st.n > 1:
             sigma = self.sigma()
             if state == 1 and x < st.mean - z * sigma:
                 verdict = -1
             elif state == 0 and x > st.mean + z * sigma:
                 verdict = 1
-        self.learn(x)
+        st.push(x)
+        self.seen += 1
         return verdict
 
 
@@ -137,8 +131,8 @@ class Cusum:
         if test.skip(x, z):
             return 0
         fired = 0
-        if test.armed():
-            st = test.stats
+        st = test.stats
+        if test.seen >= test._need and st.n > 1:  # as ZTest.step: armed, then learnt
             zx = (x - st.mean) / test.sigma()
             self.gp = max(0.0, self.gp + zx - self.k)
             self.gm = max(0.0, self.gm - zx - self.k)
@@ -146,7 +140,8 @@ class Cusum:
                 fired = -1
             elif state == 0 and self.gp > self.h:
                 fired = 1
-        test.learn(x)
+        st.push(x)
+        test.seen += 1
         return fired
 
     def fired(self, rearm: int, change: int) -> None:

@@ -286,7 +286,10 @@ class ContactEstimator:
             if self._quasi_static or self._qs_run > 0:
                 if valid and pushing:
                     self._step_ztest(CCI, self._cci, rho_c, t_ns, events)
-                    self._step_cusum(rho_c, t_ns, events)
+                    fired = self._cusum.step(rho_c, state[CUSUM], c.Z)
+                    if fired:
+                        self._transition(CUSUM, 1 if fired > 0 else 0, t_ns, events)
+                        self._cusum.fired(self._rearm, fired)
                 if full and pushing:
                     self._step_ztest(DFDT, self._dfdt, dfdt, t_ns, events)
                 self._step_threshold(f_c, t_ns, events)
@@ -344,12 +347,6 @@ class ContactEstimator:
         if verdict:
             self._transition(d, 1 if verdict > 0 else 0, t_ns, events)
             test.freeze(self._rearm, verdict)
-
-    def _step_cusum(self, x: float, t_ns: int, events: list[tuple[int, int]]) -> None:
-        fired = self._cusum.step(x, self._state[CUSUM], self.config.Z)
-        if fired:
-            self._transition(CUSUM, 1 if fired > 0 else 0, t_ns, events)
-            self._cusum.fired(self._rearm, fired)
 
     def _step_threshold(self, f_c: float, t_ns: int, events: list[tuple[int, int]]) -> None:
         fc = self.config.F_c_n
