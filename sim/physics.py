@@ -18,30 +18,10 @@ import mujoco
 import numpy as np
 
 from sim import panda
-
-# The cable's collision bits and the frame helpers moved to sim.model with the
-# model building; they stay importable from here.
-from sim.model import (  # noqa: F401
-    CABLE_CONAFFINITY,
-    CABLE_CONTYPE,
-    FixtureFrame,
-    cell_spec,
-    quat_wxyz,
-    yaw_matrix,
-)
+from sim.model import FixtureFrame, cell_spec, yaw_matrix
 from sim.scene import Fixture, Scene
 from sim.sensor import WrenchEstimator
-
-# The clips' ground truth moved to sim.truth; its names stay importable from here.
-from sim.truth import (  # noqa: F401
-    PART_BASE,
-    PART_OPENING,
-    PART_REAR,
-    POCKET_ENTRY_FRACTION,
-    ClipContacts,
-    ClipProbe,
-    ClipTruth,
-)
+from sim.truth import ClipContacts, ClipProbe, ClipTruth
 
 # Grasp: the cable's first two vertices at each end are held, so the hand
 # holds the end tangent as a real gripper does.

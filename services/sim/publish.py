@@ -17,8 +17,8 @@ from common.faults import FaultInjector, FaultRates
 from common.throttle import ThrottledLog
 from common.wire.keys import Keys
 from common.wire.messages import ArmState, CableShape, ClipTruth, SimStatus
-from sim.physics import ClipContacts
 from sim.runner import ArmSnapshot, CellRunner
+from sim.truth import ClipContacts
 
 logger = logging.getLogger("clipfix.sim")
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.physics import ClipContacts
+from sim.truth import ClipContacts
 
 
 def contacts(
