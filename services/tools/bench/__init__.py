@@ -1,5 +1,7 @@
-"""The benchmarks: ``clipfix-bench {sim,estimator,detect,system,sweep,faults}``.
+"""The benchmarks: ``clipfix-bench {sim,estimator,detect,system,sweep,faults,choices,physics}``.
 
 ``cli`` is the command and the ``sim`` and ``detect`` benches; ``estimator``,
-``system``, ``sweep`` and ``faults`` are one bench each.
+``system``, ``sweep`` and ``faults`` are one bench each. ``choices`` runs the
+measurements of ``choices_micro`` and ``choices_loop``, ``physics`` those of
+``physics``: each a default against its alternative (``measurements``).
 """

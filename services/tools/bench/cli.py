@@ -1,4 +1,6 @@
-"""Benchmarks with machine-readable output: ``clipfix-bench {sim,estimator,detect,system,sweep,faults}``.
+"""Benchmarks with machine-readable output: ``clipfix-bench <bench>``.
+
+The benches: sim, estimator, detect, system, sweep, faults, choices, physics.
 
 ``sim``: the default scene's real-time factor and per-tick cost, free-running
 (physics + both arms' controllers + state and ground-truth publishing on a real
@@ -262,6 +264,20 @@ def build_parser() -> argparse.ArgumentParser:
         "sim-restart, recorder-kill, lossy-bus)",
     )
     f.add_argument("--json", action="store_true", help="print one JSON document")
+    for name, help_ in (
+        ("choices", "the loop's and the messages' defaults, each measured against its alternative"),
+        ("physics", "the model's physical facts: snap-in forces, the cable's and the clips' ablations"),
+    ):
+        m = sub.add_parser(name, help=help_)
+        m.add_argument(
+            "--only",
+            action="append",
+            default=None,
+            metavar="NAME",
+            help="one measurement, repeatable (default: all)",
+        )
+        m.add_argument("--quick", action="store_true", help="short runs: a smoke test, not a measurement")
+        m.add_argument("--json", action="store_true", help="print one JSON document")
     k = sub.add_parser("_sink", help=argparse.SUPPRESS)
     k.add_argument("--seconds", type=positive_float, default=60.0)
     add_bus_arguments(k, default_connect=())
@@ -292,6 +308,22 @@ def main(argv: list[str] | None = None) -> int:
         from services.tools.bench import faults as bench_faults
 
         result = bench_faults.run(args.scenario)
+    elif args.what in ("choices", "physics"):
+        from services.tools.bench.measurements import run_measurements
+
+        if args.what == "choices":
+            from services.tools.bench import choices_loop, choices_micro
+
+            registry = (*choices_micro.MEASUREMENTS, *choices_loop.MEASUREMENTS)
+        else:
+            from services.tools.bench import physics
+
+            registry = physics.MEASUREMENTS
+        try:
+            result = run_measurements(args.what, registry, args.only, quick=args.quick)
+        except ValueError as e:
+            print(f"clipfix-bench {args.what}: {e}", file=sys.stderr)
+            return 2
     elif args.what == "detect":
         from services.tools.experiment.cli import detect
 
