@@ -83,7 +83,7 @@ def _plan(quick: bool, number: int, repeats: int) -> tuple[int, int]:
 
 def _batched_us(fn: Callable[[], object], number: int, repeats: int) -> dict[str, Any]:
     """``fn`` timed hot in ``repeats`` batches of ``number`` calls: µs per call."""
-    timer = timeit.Timer(fn)
+    timer = timeit.Timer(fn)  # which turns the collector off while it times
     timer.timeit(number)  # warm-up
     per_op = [t / number * 1e6 for t in timer.repeat(repeats, number)]
     return {
@@ -170,9 +170,8 @@ def run_reflex_match(quick: bool) -> dict[str, Any]:
     )  # fmt: skip
     event = _skill_event()
     number, repeats = _plan(quick, 20_000, 25)
-    with _no_gc():
-        lists = _batched_us(lambda: fires(cmd, event), number, repeats)
-        equal = _batched_us(lambda: fires_array_equal(cmd, event), number, repeats)
+    lists = _batched_us(lambda: fires(cmd, event), number, repeats)
+    equal = _batched_us(lambda: fires_array_equal(cmd, event), number, repeats)
     return {
         "variants": {"lists": lists, "np_array_equal": equal},
         "default": "lists",
@@ -238,9 +237,8 @@ def run_arm_state_finite(quick: bool) -> dict[str, Any]:
     fields = _arm_state_fields(_runner())
     same = encode(ArmState.from_arrays(**fields)) == encode(from_arrays_numpy_sum(ArmState, **fields))
     number, repeats = _plan(quick, 5_000, 25)
-    with _no_gc():
-        python_sum = _batched_us(lambda: ArmState.from_arrays(**fields), number, repeats)
-        numpy_sum = _batched_us(lambda: from_arrays_numpy_sum(ArmState, **fields), number, repeats)
+    python_sum = _batched_us(lambda: ArmState.from_arrays(**fields), number, repeats)
+    numpy_sum = _batched_us(lambda: from_arrays_numpy_sum(ArmState, **fields), number, repeats)
     return {
         "variants": {"python_sum": python_sum, "numpy_sum": numpy_sum},
         "default": "python_sum",
@@ -384,9 +382,8 @@ def run_event_build(quick: bool) -> dict[str, Any]:
         contact_event_from_arrays(core, t, d, 1, 1, 0)
     )
     number, repeats = _plan(quick, 5_000, 25)
-    with _no_gc():
-        ctor = _batched_us(lambda: contact_event_of(core, t, d, 1, 1, 0), number, repeats)
-        fast = _batched_us(lambda: contact_event_from_arrays(core, t, d, 1, 1, 0), number, repeats)
+    ctor = _batched_us(lambda: contact_event_of(core, t, d, 1, 1, 0), number, repeats)
+    fast = _batched_us(lambda: contact_event_from_arrays(core, t, d, 1, 1, 0), number, repeats)
     return {
         "variants": {"constructor": ctor, "from_arrays": fast},
         "default": "constructor",
@@ -439,9 +436,8 @@ def run_arm_state_decode(quick: bool) -> dict[str, Any]:
     """``decode`` of each 1 kHz kind, and the share of a core the supervisor's intake of them takes."""
     number, repeats = _plan(quick, 3_000, 25)
     per_message: dict[str, dict[str, Any]] = {}
-    with _no_gc():
-        for kind, (data, cls) in _wire_messages().items():
-            per_message[kind] = {**_batched_us(_decoder(data, cls), number, repeats), "bytes": len(data)}
+    for kind, (data, cls) in _wire_messages().items():
+        per_message[kind] = {**_batched_us(_decoder(data, cls), number, repeats), "bytes": len(data)}
     # The best batch: the decode itself, least disturbed by whatever else the machine runs.
     us = {kind: f["best_us"] for kind, f in per_message.items()}
     arms = float(len(ARMS))
