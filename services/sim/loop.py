@@ -398,7 +398,9 @@ class SimServer:
                     mp_id=cmd.mp_id,
                     wall_ns=applied_ns,
                 )
-            self._times.record(start - last_start, done - start)
+            self._times.record(
+                start - last_start, done - start, start - pacer.due_s if self.realtime else 0.0
+            )
             last_start = start
             if done - last_status > STATUS_PERIOD_S:
                 # Cheap on purpose: percentiles over the window would cost a tick.

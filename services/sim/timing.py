@@ -93,6 +93,8 @@ class Pacer:
         self.period_s = period_s
         self.spin = spin
         self.next_t = start_s
+        # When the tick about to start was due [s]: its lateness is how long after this it starts.
+        self.due_s = start_s
 
     def wait(self, while_spinning: Callable[[], None]) -> bool:
         """Wait for the next tick's time; False when it has passed already (the tick is late).
@@ -102,6 +104,7 @@ class Pacer:
         restarts the schedule from now.
         """
         self.next_t += self.period_s
+        self.due_s = self.next_t
         delay = self.next_t - time.perf_counter()
         if delay > 0:
             if self.spin:
@@ -129,6 +132,9 @@ class TickStats:
     late_ticks: int
     work_p50_us: float
     work_p99_us: float
+    # How long after its due time each tick started (0 for a loop not paced in real time).
+    start_late_p50_ms: float = 0.0
+    start_late_p99_ms: float = 0.0
 
     @property
     def real_time_factor(self) -> float:
@@ -136,23 +142,26 @@ class TickStats:
 
 
 class TickTimes:
-    """The periods and the work of the loop's last ``STATS_WINDOW_TICKS`` ticks, in rings.
+    """Periods, work and start lateness of the loop's last ``STATS_WINDOW_TICKS`` ticks, in rings.
 
-    Recording is cheap on purpose (two stores and a compare a tick); the
+    Recording is cheap on purpose (three stores and a compare a tick); the
     percentiles are computed only when :meth:`stats` is asked for.
     """
 
     def __init__(self) -> None:
         self.periods = np.zeros(STATS_WINDOW_TICKS)
         self.work = np.zeros(STATS_WINDOW_TICKS)
+        self.start_late = np.zeros(STATS_WINDOW_TICKS)
         self.n = 0  # ticks recorded
         self.late = 0  # ticks that started more than LATE_TICK_S after the one before
 
-    def record(self, period_s: float, work_s: float) -> None:
-        """Note one tick: the wall time since the last one started, and its own work [s]."""
+    def record(self, period_s: float, work_s: float, start_late_s: float = 0.0) -> None:
+        """Note one tick: the wall time since the last one started, its own work, and how
+        long after its due time it started [s]."""
         i = self.n % STATS_WINDOW_TICKS
         self.periods[i] = period_s
         self.work[i] = work_s
+        self.start_late[i] = start_late_s
         if self.n and period_s > LATE_TICK_S:
             self.late += 1
         self.n += 1
@@ -162,6 +171,7 @@ class TickTimes:
         n = min(self.n, STATS_WINDOW_TICKS)
         per = self.periods[:n][1:] if self.n <= STATS_WINDOW_TICKS else self.periods
         work = self.work[:n]
+        late = self.start_late[:n]
 
         def pct(a: np.ndarray, q: float) -> float:
             return float(np.percentile(a, q)) if a.size else 0.0
@@ -176,4 +186,6 @@ class TickTimes:
             late_ticks=self.late,
             work_p50_us=pct(work, 50) * 1e6,
             work_p99_us=pct(work, 99) * 1e6,
+            start_late_p50_ms=pct(late, 50) * 1e3,
+            start_late_p99_ms=pct(late, 99) * 1e3,
         )
