@@ -199,24 +199,35 @@ def thin_rear_wall(cell: Cell) -> None:
             m.geom_rbound[g] = float(np.linalg.norm(m.geom_size[g]))
 
 
-def _behind_wall_probe(fixture: str) -> Callable[[Cell], float]:
-    """How far [m] the cable's centre line reaches past the rear wall's front face, within the clip's
-    width and the wall's height (the clip's object frame; negative: in front of it)."""
+class _WallProbe:
+    """Per tick, how far [m] the cable's centre line reaches past the rear wall's front face, within
+    the clip's width and the wall's height (the clip's object frame; negative: in front of it); and
+    the fastest the cable's vertices within the clip's width moved along the insertion axis [m/s]."""
 
-    def probe(cell: Cell) -> float:
-        fr = cell.frames[fixture]
+    def __init__(self, fixture: str) -> None:
+        self.fixture = fixture
+        self.fastest_m_s = 0.0
+        self._prev_y: np.ndarray | None = None
+
+    def __call__(self, cell: Cell) -> float:
+        fr = cell.frames[self.fixture]
         spec = fr.fixture.spec
         pts = cell.data.xpos[cell.vert_bodies]
+        verts = (pts - fr.pos_m) @ fr.rot
+        if self._prev_y is not None:
+            within = np.abs(verts[:, 0]) < spec.half_width_m
+            if within.any():
+                v = (verts[within, 1] - self._prev_y[within]) / cell.scene.control_period_s
+                self.fastest_m_s = max(self.fastest_m_s, float(v.max()))
+        self._prev_y = verts[:, 1].copy()
         t = np.linspace(0.0, 1.0, POINTS_PER_EDGE, endpoint=False)[:, None, None]
         dense = (pts[:-1] + t * (pts[1:] - pts[:-1])).reshape(-1, 3)
         local = (dense - fr.pos_m) @ fr.rot
-        wall = cell.model.geom_size[_geom(cell, f"{fixture}_rear")]
+        wall = cell.model.geom_size[_geom(cell, f"{self.fixture}_rear")]
         inside = (np.abs(local[:, 0]) < spec.half_width_m) & (np.abs(local[:, 2]) < wall[2])
         if not inside.any():
-            return -float("inf")
+            return -spec.rear_wall_y_m  # no cable over the clip: count it at the throat
         return float(local[inside, 1].max() - spec.rear_wall_y_m)
-
-    return probe
 
 
 def _both(*edits: Edit) -> Edit:
@@ -245,12 +256,14 @@ def run_rear_wall(quick: bool) -> dict[str, Any]:
         for clip in clips:
             fixture = CLIP_FIXTURES[clip]
             spec = TrialSpec(fixture, params=_params(quick), seed=SEED)
-            run = _trial(spec, _board("S"), edit, _behind_wall_probe(fixture))
+            probe = _WallProbe(fixture)
+            run = _trial(spec, _board("S"), edit, probe)
             past_mm = max(run.per_tick) * 1000.0
             per_clip[clip] = {
                 "snapped_in": bool(run.record.in_pocket.any()),
                 "deepest_past_wall_front_mm": round(past_mm, 2),
                 "passed_behind_wall": past_mm > thickness * 1000.0,
+                "fastest_vertex_in_clip_along_insertion_m_s": round(probe.fastest_m_s, 3),
                 "in_pocket_at_end": bool(run.record.in_pocket[-1]),
             }
         variants[variant] = {
