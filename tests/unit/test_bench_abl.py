@@ -64,6 +64,9 @@ def test_near_hard_edges_stretch_the_held_segment_less_than_mujocos_default() ->
 def test_only_the_thin_wall_lets_the_whipping_cable_through() -> None:
     v = quick()["rear-wall"]["variants"]
     assert v["plate_4mm_default_edge_impedance"]["clips_passed_through"] == ["C1"]
+    fastest = "fastest_vertex_in_clip_along_insertion_m_s"
+    speed = {k: f["per_clip_S_cable"]["C1"][fastest] for k, f in v.items()}
+    assert 0.0 < speed["plate_4mm"] < speed["plate_4mm_default_edge_impedance"]
     for held in ("block_12mm", "plate_4mm", "block_12mm_default_edge_impedance"):
         assert v[held]["clips_passed_through"] == []
         assert v[held]["per_clip_S_cable"]["C1"]["in_pocket_at_end"]

@@ -11,7 +11,9 @@ before the first physics step, so the product code stays as it is:
   ``solimp``, the held segment's largest stretch under the insertion's push;
 - ``rear-wall``: each clip's rear wall a 4 mm plate (the base shortened with it,
   as ``sim.clips_spec`` builds a clip from ``REAR_WALL_THICKNESS_M``), how far the
-  thin S cable gets behind the wall as it snaps in;
+  thin S cable gets behind the wall as it snaps in and how fast it moves; each wall
+  with the cable's edges as built and at MuJoCo's default impedance, the cable
+  the wall was sized against;
 - ``roof``: the roof over the pocket made non-colliding, whether the 8 mm (M)
   cable pushed past the hinges is still in the pocket after a 2 cm lift.
 
@@ -62,7 +64,6 @@ POINTS_PER_EDGE = 10
 MUJOCO_DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
 
 Edit = Callable[[Cell], None]
-Probe = Callable[[Cell], None]
 
 
 def _no_edit(_cell: Cell) -> None:
