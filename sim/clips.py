@@ -40,9 +40,9 @@ FLARE_RISE_Z_M = 0.003  # how far the flare opens out over its length
 FINGER_RANGE_RAD = 0.6  # how far a finger can open [rad]
 FINGER_CLOSE_RAD = 0.02  # how far past its rest pose it can close [rad]
 # The clip's back is a solid block, not a plate: a thin cable that snaps in
-# whips into the pocket at up to ~1.5 m/s and crossed a 4 mm wall within a
-# few physics steps (the S cable in C1 left through it; docs/performance.md), which no
-# moulded clip allows. 12 mm holds every cable of the catalogue.
+# whips into the pocket and can cross a thin wall within a few physics steps,
+# which no moulded clip allows. 12 mm holds every cable of the catalogue, also
+# with softer cable edges than the model's (``clipfix-bench physics --only rear-wall``).
 REAR_WALL_THICKNESS_M = 0.012
 LIP_DEPTH_M = 0.002
 CLIP_FRICTION = 0.3
