@@ -316,9 +316,9 @@ def main(argv: list[str] | None = None) -> int:
 
             registry = (*choices_micro.MEASUREMENTS, *choices_loop.MEASUREMENTS)
         else:
-            from services.tools.bench import physics
+            from services.tools.bench import physics, physics_ablations
 
-            registry = physics.MEASUREMENTS
+            registry = (*physics.MEASUREMENTS, *physics_ablations.MEASUREMENTS)
         try:
             result = run_measurements(args.what, registry, args.only, quick=args.quick)
         except ValueError as e:
