@@ -56,15 +56,19 @@ def test_quick_snap_forces_runs_one_pair_that_snaps_while_the_push_rises() -> No
     assert all(math.isfinite(v) and v > 0.0 for v in _finite_numbers(p))
     # The contact MP's push does not open a C clip: the clip resisted more before the snap.
     assert p["peak_resistance_before_snap_n"] > params.f_push_contact_n
-    assert m["largest_push_at_snap_n"] == p["push_at_snap_n"] <= m["strong_push_n"]
-    assert m["strong_push_opens_every_clip"] is True
+    catalogue = m["variants"]["catalogue"]
+    assert catalogue["push_at_snap_range_n"] == [p["push_at_snap_n"]] * 2
+    # M x C1 snaps below the supervisor's strong push, by the push and by the clip's resistance.
+    assert p["push_at_snap_n"] < m["strong_push_n"]
+    assert catalogue["strong_push_above_every_push_at_snap"] is True
+    assert catalogue["strong_push_above_every_peak_resistance"] is True
 
 
 def test_quick_pull_back_ends_each_case_where_it_is_meant_to() -> None:
     m = quick()["pull-back"]
     assert set(m["variants"]) == {"in_pocket_full_push", "blocked_at_base_full_push"}
-    pocket = m["variants"]["in_pocket_full_push"]["trials"]["MxC1"]
-    blocked = m["variants"]["blocked_at_base_full_push"]["trials"]["MxC1"]
+    pocket = m["variants"]["in_pocket_full_push"]["forces_off_0_3s"]["trials"]["MxC1"]
+    blocked = m["variants"]["blocked_at_base_full_push"]["forces_off_0_3s"]["trials"]["MxC1"]
     assert pocket["in_pocket_before_pull"] and pocket["in_pocket_end"]
     assert blocked["touching_base_before_pull"] and not blocked["in_pocket_end"]
     for t in (pocket, blocked):
@@ -74,7 +78,8 @@ def test_quick_pull_back_ends_each_case_where_it_is_meant_to() -> None:
         assert t["pull_force_met_n"] == pytest.approx(
             t["f_meas_before_pull_n"] - t["f_meas_end_of_pull_n"], abs=2e-3
         )
-    assert isinstance(m["pull_separates_pocket"], bool)
+        assert t["forces_off_s"] == pytest.approx(physics.FORCES_OFF_S)
+    assert set(m["pull_separates_pocket"]) == {"forces_off_0_3s"}
 
 
 def _record(in_pocket: list[bool], phase: list[int]) -> TrialRecord:

@@ -13,13 +13,18 @@ wall clock, so their figures are exact for a given code and seed.
   at) for the route's clips. Per pair it gives the applied push and the
   arms' measured force at the first tick the truth has the cable in the
   pocket, and the clip's peak resistance before it (the truth): the figure the
-  catalogue was fitted on. The default it informs: the supervisor's
-  ``strong_push_n``, a push strong enough for any clip of the catalogue.
+  catalogue was fitted on (commit 1735594: "M peaks at 12-13 N"). The default
+  it informs: the supervisor's ``strong_push_n``, a push strong enough for any
+  clip of the catalogue; each variant says whether it lies above every push at
+  the snap and above every peak resistance.
 - ``pull-back``: a stiff 3 mm pull back as a check of the pocket after an
   insertion. ``sim.script`` has no pull, so the trial here runs the script's
-  insertion, then removes the forces for 0.3 s (the ``fixed`` MP: y free) and
-  then drives the hands itself through ``CellRunner.command``: both set-points
-  3 mm behind where the hands are, stiff along y (``K_HOLD_N_M``), held 0.3 s.
+  insertion, then removes the forces for 0.3 s (the ``fixed`` MP: y free; the
+  protocol of the original trials, commit 763c35c) and then drives the hands
+  itself through ``CellRunner.command``: both set-points 3 mm behind where the
+  hands are, stiff along y (``K_HOLD_N_M``), held 0.3 s. The full run repeats
+  each trial with the forces off until the hands rest, since the bowed cable
+  still pushes them back 0.3 s after the forces went.
   Cases: (a) the cable in the pocket after the full push; (b) blocked at the
   base after the full push (the hands 6 mm below the opening); (c) blocked
   there under a push that had not loaded the cable (6 N, the contact MP's).
@@ -48,7 +53,15 @@ from services.tools.experiment.trials import INSERTION, Setting, scene_of
 from sim.physics import Cell
 from sim.runner import ArmSnapshot, CellRunner
 from sim.scene import Scene, SensorModel
-from sim.script import PHASES, Seen, TrialScript, TrialSpec, resolved_params
+from sim.script import (
+    PHASES,
+    SETTLED_FOR_S,
+    SETTLED_SPEED_M_S,
+    Seen,
+    TrialScript,
+    TrialSpec,
+    resolved_params,
+)
 from sim.trials import TrialRecord, run_trial
 
 __all__ = ["MEASUREMENTS", "PullResult", "pull_trial", "snap_of", "snap_scene"]
@@ -62,6 +75,7 @@ BENCH_COMMANDER = "bench-physics"
 
 PULL_M = 0.003  # how far behind the hands the stiff pull's set-points lie [m]
 FORCES_OFF_S = 0.3  # the forces removed before the pull [s]
+FORCES_OFF_MAX_S = 3.0  # the "until the hands rest" wait's cap [s]
 PULL_HOLD_S = 0.3  # the pull's set-points held [s]
 PULL_MEAN_S = 0.05  # the pull's force is its mean over its last PULL_MEAN_S [s]
 BASE_LOW_M = -0.006  # the hands this far below the opening: the base's edge holds the cable [m]
@@ -116,39 +130,39 @@ def _span(rows: Iterable[dict[str, Any]], key: str) -> list[float] | None:
     return [min(vals), max(vals)] if vals else None
 
 
-def _snap_variant(pairs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def _snap_variant(pairs: dict[str, dict[str, Any]], strong_push_n: float) -> dict[str, Any]:
+    """A variant's pairs and their ranges (pairs snapped under the insertion's rising push), against
+    ``strong_push_n``: by the push applied at the snap and by the clip's peak resistance."""
     rows = [p for p in pairs.values() if p["snapped"] and p["snap_phase"] == "insertion"]
+    push = _span(rows, "push_at_snap_n")
+    peak = _span(rows, "peak_resistance_before_snap_n")
     return {
         "pairs": pairs,
-        "push_at_snap_range_n": _span(rows, "push_at_snap_n"),
+        "push_at_snap_range_n": push,
         "f_meas_at_snap_range_n": _span(rows, "f_meas_at_snap_n"),
-        "peak_resistance_range_n": _span(rows, "peak_resistance_before_snap_n"),
+        "peak_resistance_range_n": peak,
         "all_snapped": all(p["snapped"] for p in pairs.values()),
+        "strong_push_above_every_push_at_snap": push is not None and strong_push_n >= push[1],
+        "strong_push_above_every_peak_resistance": peak is not None and strong_push_n >= peak[1],
     }
 
 
 def run_snap_forces(quick: bool) -> dict[str, Any]:
     """Every cable x clip of the catalogue, and the M cable into the route's fixtures (quick: M x C1)."""
+    strong = ResampleRule().strong_push_n
     combos = [("M", "C1")] if quick else [(c, k) for c in CABLES for k in CLIPS]
     catalogue = {
         f"{cable}x{clip}": snap_of(run_trial(TrialSpec("T", 0.0, seed=SEED), snap_scene(clip, cable)))
         for cable, clip in combos
     }
-    variants: dict[str, Any] = {"catalogue": _snap_variant(catalogue)}
+    variants: dict[str, Any] = {"catalogue": _snap_variant(catalogue, strong)}
     if not quick:
         board = Scene()
         route = {}
         for f in board.fixtures:
             rec = run_trial(TrialSpec(f.name, 0.0, seed=SEED), board)
             route[f"{ROUTE_CABLE}x{f.name}({f.clip},dz={f.dz_m * 1e3:+.0f}mm)"] = snap_of(rec)
-        variants["route"] = _snap_variant(route)
-    strong = ResampleRule().strong_push_n
-    pushes = [
-        p["push_at_snap_n"]
-        for v in variants.values()
-        for p in v["pairs"].values()
-        if p["snapped"] and p["snap_phase"] == "insertion"
-    ]
+        variants["route"] = _snap_variant(route, strong)
     return {
         "protocol": (
             "scripted trials (sim.trials.run_trial), seed 0, the hands at the opening; insertion "
@@ -159,8 +173,6 @@ def run_snap_forces(quick: bool) -> dict[str, Any]:
         "variants": variants,
         "default": "strong_push_n",
         "strong_push_n": strong,
-        "largest_push_at_snap_n": max(pushes) if pushes else None,
-        "strong_push_opens_every_clip": bool(pushes) and strong >= max(pushes),
     }
 
 
@@ -169,6 +181,7 @@ def run_snap_forces(quick: bool) -> dict[str, Any]:
 class PullResult:
     """One pull-back trial's figures (see the module docstring)."""
 
+    forces_off_s: float  # how long the forces were off before the pull [s]
     in_pocket_before_pull: bool
     touching_base_before_pull: bool
     f_meas_before_pull_n: float
@@ -221,8 +234,13 @@ class _Driven:
         )
 
 
-def pull_trial(scene: Scene, rel_height_m: float, F_push_n: float) -> PullResult:
-    """The script's trial at fixture "T" of ``scene``, then forces off, then the stiff 3 mm pull."""
+def pull_trial(scene: Scene, rel_height_m: float, F_push_n: float, *, until_rest: bool = False) -> PullResult:
+    """The script's trial at fixture "T" of ``scene``, then forces off, then the stiff 3 mm pull.
+
+    The forces stay off ``FORCES_OFF_S``, or with ``until_rest`` until both hands are
+    slower than the script's settled speed for its settled time (at most
+    ``FORCES_OFF_MAX_S``): the bowed cable pushes the hands back while it relaxes.
+    """
     spec = TrialSpec("T", rel_height_m, params=SkillParams(F_push_n=F_push_n), seed=SEED)
     d = _Driven(scene, spec)
     script = TrialScript(spec, d.frame, d.params, d.dt, commander=BENCH_COMMANDER)
@@ -238,9 +256,13 @@ def pull_trial(scene: Scene, rel_height_m: float, F_push_n: float) -> PullResult
             "fixed", d.frame, d.params, commander=BENCH_COMMANDER, mp_id=script.mp_id + 1, hold_y_m=hold
         )
     )
-    f = 0.0
-    for _ in range(round(FORCES_OFF_S / d.dt)):
+    f, ticks, still = 0.0, 0, 0
+    while ticks < round((FORCES_OFF_MAX_S if until_rest else FORCES_OFF_S) / d.dt):
         f = d.tick()
+        ticks += 1
+        still = still + 1 if d.seen().hand_speed_m_s < SETTLED_SPEED_M_S else 0
+        if until_rest and still * d.dt >= SETTLED_FOR_S:
+            break
     truth = d.cell.clip_truth()
     in_pocket0, base0 = bool(truth.in_pocket[d.ci]), bool(truth.touching_base[d.ci])
     start = d.hands()
@@ -258,6 +280,7 @@ def pull_trial(scene: Scene, rel_height_m: float, F_push_n: float) -> PullResult
     f_end = float(np.mean(forces[-round(PULL_MEAN_S / d.dt) :]))
     truth = d.cell.clip_truth()
     return PullResult(
+        forces_off_s=ticks * d.dt,
         in_pocket_before_pull=in_pocket0,
         touching_base_before_pull=base0,
         f_meas_before_pull_n=f,
@@ -271,35 +294,46 @@ def pull_trial(scene: Scene, rel_height_m: float, F_push_n: float) -> PullResult
 
 
 def run_pull_back(quick: bool) -> dict[str, Any]:
-    """The three cases on the route's C clips with the M cable (quick: C1, the two full pushes)."""
+    """The three cases on the route's C clips with the M cable, the forces off 0.3 s and until the
+    hands rest (quick: C1, the two full pushes, 0.3 s)."""
     clips = PULL_CLIPS[:1] if quick else PULL_CLIPS
     cases = {k: v for k, v in PULL_CASES.items() if not quick or k != "blocked_at_base_unloaded"}
+    waits = {"forces_off_0_3s": False} if quick else {"forces_off_0_3s": False, "forces_off_until_rest": True}
     variants: dict[str, Any] = {}
     for case, (rel, push) in cases.items():
-        trials = {
-            f"{ROUTE_CABLE}x{clip}": pull_trial(snap_scene(clip, ROUTE_CABLE), rel, push).figures()
-            for clip in clips
-        }
-        variants[case] = {
-            "hand_height_rel_opening_mm": _r(rel * 1e3, 1),
-            "F_push_n": push,
-            "trials": trials,
-            "pull_force_met_range_n": _span(trials.values(), "pull_force_met_n"),
-            "spring_force_end_range_n": _span(trials.values(), "spring_force_end_n"),
-        }
-    pocket = variants["in_pocket_full_push"]["pull_force_met_range_n"]
-    others = [v["pull_force_met_range_n"] for k, v in variants.items() if k != "in_pocket_full_push"]
+        v: dict[str, Any] = {"hand_height_rel_opening_mm": _r(rel * 1e3, 1), "F_push_n": push}
+        for wait, until_rest in waits.items():
+            trials = {
+                f"{ROUTE_CABLE}x{clip}": pull_trial(
+                    snap_scene(clip, ROUTE_CABLE), rel, push, until_rest=until_rest
+                ).figures()
+                for clip in clips
+            }
+            v[wait] = {
+                "trials": trials,
+                "pull_force_met_range_n": _span(trials.values(), "pull_force_met_n"),
+                "spring_force_end_range_n": _span(trials.values(), "spring_force_end_n"),
+            }
+        variants[case] = v
+    separates = {}
+    for wait in waits:
+        pocket = variants["in_pocket_full_push"][wait]["pull_force_met_range_n"]
+        others = [
+            v[wait]["pull_force_met_range_n"] for k, v in variants.items() if k != "in_pocket_full_push"
+        ]
+        # The pull tells the pocket from the rest only if every other case met more force than any
+        # pocket trial did.
+        separates[wait] = all(o[0] > pocket[1] for o in others if o and pocket)
     return {
         "protocol": (
-            f"scripted insertion (sim.script), seed 0, then forces off {FORCES_OFF_S} s (fixed MP), then "
-            f"both set-points {PULL_M * 1e3:.0f} mm back, K_y {K_HOLD_N_M:.0f} N/m, held {PULL_HOLD_S} s; "
-            f"force met: f_meas before the pull less its mean over the last {PULL_MEAN_S * 1e3:.0f} ms"
+            f"scripted insertion (sim.script), seed 0, then forces off (fixed MP) {FORCES_OFF_S} s or until "
+            f"the hands rest, then both set-points {PULL_M * 1e3:.0f} mm back, K_y {K_HOLD_N_M:.0f} N/m, "
+            f"held {PULL_HOLD_S} s; force met: f_meas before the pull less its mean over the last "
+            f"{PULL_MEAN_S * 1e3:.0f} ms"
         ),
         "variants": variants,
         "default": "no pull-back check (the supervisor takes the detachment for the snap-in)",
-        # The pull separates the pocket from the rest only if every other case met more force than
-        # any pocket trial did.
-        "pull_separates_pocket": all(o[0] > pocket[1] for o in others if o and pocket),
+        "pull_separates_pocket": separates,
     }
 
 
