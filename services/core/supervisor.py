@@ -53,8 +53,9 @@ failed attempt the ranges move by the anomaly:
   top moves to ``h - step``; if that leaves less than ``min_width`` the range
   is shifted down by ``shift``;
 - entry blockage: the force record tells which was at fault. The height was
-  too low if the push was strong enough to open any clip of the catalogue
-  (``F_push >= strong_push_n``: their snap forces are 8.5-11.7 N), or if the
+  too low if the push was strong enough to open the clip (``F_push >=
+  strong_push_n``, above the resistance the clips put up before a cable snaps
+  in: ``clipfix-bench physics --only snap-forces``), or if the
   cable loaded the hands vertically as well (``|f_z / f_c| >=
   base_vertical_ratio`` at the end of the insertion: the base's edge holding
   the cable low loads the hands vertically, a push merely too weak does not;
