@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import resource
 import signal
 import sys
@@ -36,7 +37,7 @@ from common.bus import Bus, BusConfig, Publisher, ZenohBus, add_bus_arguments
 from common.cli import positive_float
 from common.primitives import ARMS
 from common.wire.keys import Keys
-from common.wire.messages import ArmState, ClipTruth, Message
+from common.wire.messages import ArmState, ClipTruth, Message, SimStatus
 from common.wire.vocabulary import Role
 from services.launch.processes import Child, free_port, python_module, spawn
 from services.supervisor.config import DEFAULT_CONFIG
@@ -97,9 +98,10 @@ def take(bus: Bus, keys: Keys, mode: str, warmup_s: float, seconds: float) -> di
     """Take both arms' states and the truth for ``seconds`` after ``warmup_s``, in ``mode``.
 
     ``link``: the supervisor's intake (``services.supervisor.commander`` builds the
-    same inboxes) polled every ``poll_s``; ``callback-decode``: each message decoded
-    in a callback (a stand-in for a supervisor subscribing with callbacks);
-    ``callback-count``: the same callbacks on raw payloads, counting only.
+    same inboxes) pulled every ``poll_s``; ``callback-decode``: every message decoded
+    and handed to ``Link.on_state`` / ``Link.on_truth`` in a callback (a stand-in
+    for the supervisor's intake before it was pulled; the code no longer has it);
+    ``callback-count``: callbacks on the raw payloads, counting only.
     """
     count = [0]
     link: _CountingLink | None = None
@@ -112,13 +114,10 @@ def take(bus: Bus, keys: Keys, mode: str, warmup_s: float, seconds: float) -> di
             keys.sim_truth(), maxlen=DEFAULT_CONFIG.truth_inbox_depth, keep_latest=True, expect=ClipTruth
         )
     elif mode == "callback-decode":
-
-        def on_message(_m: Message) -> None:
-            count[0] += 1
-
-        for a in ARMS:
-            bus.subscribe(keys.arm_state(a), on_message, expect=ArmState)
-        bus.subscribe(keys.sim_truth(), on_message, expect=ClipTruth)
+        # As the supervisor subscribed before its intake was pulled: Link's own handlers.
+        link = _CountingLink(config=DEFAULT_CONFIG)
+        bus.subscribe(keys.arm_state_all(), link.on_state, expect=ArmState)
+        bus.subscribe(keys.sim_truth(), link.on_truth, expect=ClipTruth)
     else:
 
         def on_raw(_key: str, _data: bytes) -> None:
@@ -128,23 +127,22 @@ def take(bus: Bus, keys: Keys, mode: str, warmup_s: float, seconds: float) -> di
             bus.subscribe_raw(key, on_raw)
 
     def arrived() -> int:
-        if link is None:
-            return count[0]
-        assert link.truth_inbox is not None
+        if link is None or link.truth_inbox is None:
+            return count[0] if link is None else link.decoded
         dropped = sum(i.dropped for i in link.state_inboxes.values()) + link.truth_inbox.dropped
         return link.decoded + dropped
 
     def run_for(s: float) -> None:
         end = time.monotonic() + s
         while (now := time.monotonic()) < end:
-            if link is None:
+            if link is None or link.truth_inbox is None:
                 time.sleep(min(0.05, end - now))
             else:
                 link.pull()
                 time.sleep(link.config.poll_s)
 
     def decoded() -> int:
-        return link.decoded if link is not None else count[0] if mode == "callback-decode" else 0
+        return 0 if link is None else link.decoded
 
     run_for(warmup_s)
     n0, d0, cpu0, t0 = arrived(), decoded(), _cpu_s(), time.monotonic()
@@ -180,20 +178,27 @@ def subscriber_decode(quick: bool) -> dict[str, Any]:
         echo=None,
     )
     runs: dict[str, list[dict[str, Any]]] = {m: [] for m in TAKE_MODES}
+    rtf: list[float] = []  # the sim's own real-time factor, from its periodic stats status
+
+    def on_status(m: SimStatus) -> None:
+        if m.code == "stats" and (found := re.search(r"\brtf=([0-9.]+)", m.message)):
+            rtf.append(float(found.group(1)))
+
     try:
         with ZenohBus(BusConfig(connect=(endpoint,))) as bus:
             alive = [keys.alive(Role.SIM, Role.SIM), keys.alive(Role.ESTIMATOR, Role.ESTIMATOR)]
             if not bus.wait_alive(alive, START_TIMEOUT_S):
                 raise RuntimeError("the sim or the estimator did not come up")
-        for _ in range(rounds):
-            for mode in TAKE_MODES:
-                argv = ["take", "--connect", endpoint, "--cell", CELL, "--take", mode]
-                argv += ["--seconds", str(seconds), "--warmup-s", str(warmup_s)]
-                child = spawn(f"take-{mode}", python_module(MODULE, *argv), echo=None)
-                try:
-                    runs[mode].append(_result(child, START_TIMEOUT_S + seconds + warmup_s))
-                finally:
-                    child.stop()
+            bus.subscribe(keys.sim_status(), on_status, expect=SimStatus)
+            for _ in range(rounds):
+                for mode in TAKE_MODES:
+                    argv = ["take", "--connect", endpoint, "--cell", CELL, "--take", mode]
+                    argv += ["--seconds", str(seconds), "--warmup-s", str(warmup_s)]
+                    child = spawn(f"take-{mode}", python_module(MODULE, *argv), echo=None)
+                    try:
+                        runs[mode].append(_result(child, START_TIMEOUT_S + seconds + warmup_s))
+                    finally:
+                        child.stop()
     finally:
         est.stop()
         sim.stop()
@@ -211,6 +216,7 @@ def subscriber_decode(quick: bool) -> dict[str, Any]:
     return {
         "variants": {mode: summary(rs) for mode, rs in runs.items()},
         "default": "link",
+        "sim_real_time_factor": rtf[-1] if rtf else None,
         "streams": ["arm_state/left", "arm_state/right", "sim/truth"],
         "note": "one subscriber process at a time beside a paced sim and the estimator; median of runs",
     }
@@ -340,6 +346,7 @@ def _sim_run(express: bool, seconds: float) -> dict[str, Any]:
         "put_cpu_per_tick_mean_us": round(float(cpu_us.mean()), 2),
         "put_wall_per_tick_p50_us": round(float(np.percentile(wall_us, 50)), 2),
         "tick_work_p50_us": round(st.work_p50_us, 2),
+        "real_time_factor": round(st.real_time_factor, 3),
         "process_cpu_per_tick_us": round(cpu / max(st.ticks, 1) * 1e6, 2),
         "arrival_p50_ms": round(float(np.median([g["arrival_p50_ms"] for g in got])), 4),
         "arrival_p99_ms": round(float(np.median([g["arrival_p99_ms"] for g in got])), 4),
