@@ -97,8 +97,9 @@ class _CountingLink(Link):
 def take(bus: Bus, keys: Keys, mode: str, warmup_s: float, seconds: float) -> dict[str, Any]:
     """Take both arms' states and the truth for ``seconds`` after ``warmup_s``, in ``mode``.
 
-    ``link``: the supervisor's intake (``services.supervisor.commander`` builds the
-    same inboxes) pulled every ``poll_s``; ``callback-decode``: every message decoded
+    Every mode runs the supervisor's poll loop (a sleep of ``poll_s``). ``link``:
+    the supervisor's intake (``services.supervisor.commander`` builds the same
+    inboxes) pulled at each poll; ``callback-decode``: every message decoded
     and handed to ``Link.on_state`` / ``Link.on_truth`` in a callback (a stand-in
     for the supervisor's intake before it was pulled; the code no longer has it);
     ``callback-count``: callbacks on the raw payloads, counting only.
@@ -126,20 +127,23 @@ def take(bus: Bus, keys: Keys, mode: str, warmup_s: float, seconds: float) -> di
         for key in (*(keys.arm_state(a) for a in ARMS), keys.sim_truth()):
             bus.subscribe_raw(key, on_raw)
 
+    pulled = link if mode == "link" else None
+
     def arrived() -> int:
-        if link is None or link.truth_inbox is None:
-            return count[0] if link is None else link.decoded
-        dropped = sum(i.dropped for i in link.state_inboxes.values()) + link.truth_inbox.dropped
+        if link is None:
+            return count[0]
+        dropped = sum(i.dropped for i in link.state_inboxes.values())  # a full ring drops its oldest
+        dropped += link.truth_inbox.dropped if link.truth_inbox is not None else 0
         return link.decoded + dropped
 
     def run_for(s: float) -> None:
+        # The supervisor's loop polls every poll_s whichever way the streams come in;
+        # only a pulled intake takes them there.
         end = time.monotonic() + s
-        while (now := time.monotonic()) < end:
-            if link is None or link.truth_inbox is None:
-                time.sleep(min(0.05, end - now))
-            else:
-                link.pull()
-                time.sleep(link.config.poll_s)
+        while time.monotonic() < end:
+            if pulled is not None:
+                pulled.pull()
+            time.sleep(DEFAULT_CONFIG.poll_s)
 
     def decoded() -> int:
         return 0 if link is None else link.decoded
@@ -228,10 +232,13 @@ def subscriber_decode(quick: bool) -> dict[str, Any]:
 class _TimedPublisher:
     """A publisher whose puts' CPU (this thread's) and wall time are summed per tick (the message's seq)."""
 
-    def __init__(self, inner: Publisher, cpu_ns: dict[int, int], wall_ns: dict[int, int]) -> None:
+    def __init__(
+        self, inner: Publisher, cpu_ns: dict[int, int], wall_ns: dict[int, int], puts: list[int]
+    ) -> None:
         self._inner = inner
         self._cpu_ns = cpu_ns
         self._wall_ns = wall_ns
+        self._puts = puts
 
     @property
     def key(self) -> str:
@@ -248,6 +255,7 @@ class _TimedPublisher:
         seq = int(getattr(msg, "seq", -1))
         self._cpu_ns[seq] = self._cpu_ns.get(seq, 0) + c1 - c0
         self._wall_ns[seq] = self._wall_ns.get(seq, 0) + w1 - w0
+        self._puts[0] += 1
 
     def undeclare(self) -> None:
         self._inner.undeclare()
@@ -267,12 +275,13 @@ class _PublishingBus:
         self._timed = {*(keys.arm_state(a) for a in ARMS), keys.sim_truth()}
         self.cpu_ns: dict[int, int] = {}
         self.wall_ns: dict[int, int] = {}
+        self.puts = [0]  # the timed puts so far
 
     def publisher(self, key: str, *, express: bool = False, drop: bool = True) -> Publisher:
         if key not in self._timed:
             return self._bus.publisher(key, express=express, drop=drop)
         inner = self._bus.publisher(key, express=self._express, drop=drop)
-        return _TimedPublisher(inner, self.cpu_ns, self.wall_ns)
+        return _TimedPublisher(inner, self.cpu_ns, self.wall_ns, self.puts)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._bus, name)
@@ -342,6 +351,7 @@ def _sim_run(express: bool, seconds: float) -> dict[str, Any]:
     wall_us = np.array([bus.wall_ns[q] for q in ticks], dtype=float) / 1e3
     return {
         "ticks": st.ticks,
+        "timed_puts_per_tick": round(bus.puts[0] / max(len(ticks), 1), 3),
         "put_cpu_per_tick_p50_us": round(float(np.percentile(cpu_us, 50)), 2),
         "put_cpu_per_tick_mean_us": round(float(cpu_us.mean()), 2),
         "put_wall_per_tick_p50_us": round(float(np.percentile(wall_us, 50)), 2),
