@@ -312,9 +312,9 @@ def main(argv: list[str] | None = None) -> int:
         from services.tools.bench.measurements import run_measurements
 
         if args.what == "choices":
-            from services.tools.bench import choices_loop, choices_micro
+            from services.tools.bench import choices_bus, choices_loop, choices_micro
 
-            registry = (*choices_micro.MEASUREMENTS, *choices_loop.MEASUREMENTS)
+            registry = (*choices_micro.MEASUREMENTS, *choices_bus.MEASUREMENTS, *choices_loop.MEASUREMENTS)
         else:
             from services.tools.bench import physics, physics_ablations
 
