@@ -42,7 +42,7 @@ def fires(cmd: MPCommand, event: ContactEvent) -> bool:
         and event.detector == cmd.trigger_detector
         and event.attempt == cmd.trigger_attempt
         # Lists, not np.array_equal: cheaper for these short sequences
-        # (docs/performance.md), and the same answer for 1-D sequences of 0 and 1.
+        # (``clipfix-bench choices --only reflex-match``), and the same answer for 1-D sequences of 0 and 1.
         and event.zeta.tolist() == cmd.trigger_zeta.tolist()
     )
 

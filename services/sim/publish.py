@@ -81,9 +81,9 @@ class TickPublisher:
         self._truth_every = truth_every
         self._shape_every = shape_every
         self._log = ThrottledLog(logger)
-        # Batched, not express: the tick's messages leave in one write, which
-        # costs the loop less CPU and reaches the readers sooner than one
-        # express put each (docs/performance.md).
+        # Batched, not express: the tick's messages leave in one write; an
+        # express put each costs the loop no less and reaches the readers no
+        # sooner (``clipfix-bench choices --only state-batching``).
         # Droppable (latest-value topics) but in lock-step, where a lost sample
         # would change the run and no sample is ever more than a tick late.
         drop = not lockstep

@@ -30,13 +30,13 @@ STATS_WINDOW_TICKS = 60_000
 PR_SET_TIMERSLACK = 29
 # Off by default: on a machine with few cores a SCHED_FIFO sim loop gains a
 # little on its own tick period but stretches the estimator's latency tail
-# several times over (docs/performance.md). 20 (below the kernel's own threads
+# several times over (``clipfix-bench choices --only rt-priority``). 20 (below the kernel's own threads
 # at 50) when the sim runs alone.
 RT_PRIORITY = 0
 # How the real-time loop waits for its next tick. "sleep" hands the CPU to the
 # OS. "spin" polls the clock, yielding to the bus's threads between polls: a
 # loop that wakes from a sleep runs its tick slower than one that never left
-# the CPU (docs/performance.md). It takes the whole CPU, so only for a sim with
+# the CPU (``clipfix-bench choices --only pacing``). It takes the whole CPU, so only for a sim with
 # a CPU of its own (``--cpu``).
 PACINGS = ("sleep", "spin")
 sched_yield = getattr(os, "sched_yield", lambda: None)  # Linux; elsewhere the senders are not deferred

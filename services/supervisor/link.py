@@ -60,8 +60,9 @@ class Link:
     The rare messages (events, shapes, sim status) arrive in bus callbacks. The
     1 kHz ones are pulled: each arm's latest state and the truth samples wait
     in the bus's own buffers until an accessor reads them. A planner has no use
-    for every tick, and decoding 3000 messages a second in Python callbacks
-    cost this process 40 % of a core that the 1 kHz processes need.
+    for every tick, and decoding each of them in a Python callback costs a
+    share of a core that the 1 kHz processes need (``clipfix-bench choices
+    --only subscriber-decode``).
 
     On the lock-step clock (``clock``) nothing comes in but in :meth:`advance`,
     which takes a whole step of the cell at once: between two steps the
