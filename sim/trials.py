@@ -18,10 +18,27 @@ from common.frames import along, insertion_axis
 from common.primitives import FixtureFrame, object_coords
 from sim.physics import Cell
 from sim.runner import ArmSnapshot, CellRunner
-from sim.scene import Scene
+from sim.scene import CableSetup, Fixture, Scene
 from sim.script import PHASES, Seen, TrialScript, TrialSpec, resolved_params
 
-__all__ = ["PHASES", "TrialRecord", "TrialSpec", "run_trial"]
+__all__ = ["CATALOGUE_BOARD", "CATALOGUE_FIXTURES", "PHASES", "TrialRecord", "TrialSpec", "run_trial"]
+
+# A board with one clip of each type of the catalogue, for trials of every clip
+# in one scene: the clip type -> its fixture.
+CATALOGUE_FIXTURES = {"C1": "Q1", "C2": "Q2", "C3": "Q3", "U1": "Q4"}
+CATALOGUE_BOARD = Scene(
+    name="catalogue",
+    fixtures=(
+        Fixture("Q1", "C1", (0.52, 0.18)),
+        Fixture("Q2", "C2", (0.58, 0.06)),
+        Fixture("Q3", "C3", (0.52, -0.06)),
+        Fixture("Q4", "U1", (0.58, -0.18)),
+    ),
+    # The held segment alone (no tail to drape over a neighbouring clip of
+    # this board), at 1 cm a segment. The route's 1.5 cm segments give the same
+    # outcomes except C2's rear wall, which then carries 25 % more than the push.
+    cable=CableSetup(length_m=0.12, segments=12, span_m=0.12, start_fixture="Q1"),
+)
 
 
 @dataclass

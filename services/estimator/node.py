@@ -21,6 +21,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass
 
@@ -291,7 +292,13 @@ def indicators_of(t: Tick, out: Output, wall_ns: int) -> Indicators:
 
 
 def contact_event_of(
-    core: ContactEstimator, t: Tick, detector: int, state: int, seq: int, wall_ns: int
+    core: ContactEstimator,
+    t: Tick,
+    detector: int,
+    state: int,
+    seq: int,
+    wall_ns: int,
+    build: Callable[..., ContactEvent] = ContactEvent,
 ) -> ContactEvent:
     """The ``ContactEvent`` of one transition, right after ``step`` reported it.
 
@@ -302,9 +309,11 @@ def contact_event_of(
         state: its new state.
         seq: the event's sequence number (the estimator counts its events).
         wall_ns: the publish time [ns].
+        build: what makes the event from its fields: the checking constructor,
+            or ``ContactEvent.from_arrays`` (``clipfix-bench choices --only event-build``).
     """
     name = DETECTORS[detector]
-    return ContactEvent(
+    return build(
         stamp_ns=t.stamp_ns,
         seq=seq,
         mp_id=t.mp_id,

@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 
 from common.primitives import SkillParams
-from sim.scene import CableSetup, Fixture, Scene
-from sim.trials import TrialRecord, TrialSpec, run_trial
+from sim.trials import CATALOGUE_BOARD, CATALOGUE_FIXTURES, TrialRecord, TrialSpec, run_trial
 
 F_CONTACT_N = 6.0
 F_PUSH_N = 20.0
@@ -40,20 +39,8 @@ PASSED_BEYOND_M = 0.03  # hands beyond the rear wall after a miss
 LIFT_M = 0.02  # the hands' set-point rise after an insertion
 LIFTED_AT_LEAST_M = 0.01  # how far the hands must really have risen
 
-CLIPS = {"C1": "Q1", "C2": "Q2", "C3": "Q3", "U1": "Q4"}
-SCENE = Scene(
-    name="catalogue",
-    fixtures=(
-        Fixture("Q1", "C1", (0.52, 0.18)),
-        Fixture("Q2", "C2", (0.58, 0.06)),
-        Fixture("Q3", "C3", (0.52, -0.06)),
-        Fixture("Q4", "U1", (0.58, -0.18)),
-    ),
-    # The held segment alone (no tail to drape over a neighbouring clip of
-    # this board), at 1 cm a segment. The route's 1.5 cm segments give the same
-    # outcomes except C2's rear wall, which then carries 25 % more than the push.
-    cable=CableSetup(length_m=0.12, segments=12, span_m=0.12, start_fixture="Q1"),
-)
+CLIPS = CATALOGUE_FIXTURES
+SCENE = CATALOGUE_BOARD
 
 
 @functools.cache

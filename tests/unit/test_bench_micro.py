@@ -117,7 +117,7 @@ def test_the_from_arrays_event_is_the_estimators_event() -> None:
     t = micro._tick()
     core = micro._core_after_contact(t)
     d = DETECTORS.index(SKILL_DETECTOR)
-    ours = micro.contact_event_from_arrays(core, t, d, 1, 4, 99)
+    ours = contact_event_of(core, t, d, 1, 4, 99, build=ContactEvent.from_arrays)
     theirs = contact_event_of(core, t, d, 1, 4, 99)
     assert isinstance(ours, ContactEvent) and ours == theirs
 

@@ -336,28 +336,6 @@ def run_reflex_prepare(quick: bool) -> dict[str, Any]:
 # --------------------------------------------------------------------------- event-build
 
 
-def contact_event_from_arrays(
-    core: ContactEstimator, t: Tick, detector: int, state: int, seq: int, wall_ns: int
-) -> ContactEvent:
-    """Stand-in: ``services.estimator.node.contact_event_of`` built with ``ContactEvent.from_arrays``.
-
-    The same arrays from the same core; only the constructor differs.
-    """
-    name = DETECTORS[detector]
-    return ContactEvent.from_arrays(
-        stamp_ns=t.stamp_ns,
-        seq=seq,
-        mp_id=t.mp_id,
-        attempt=t.attempt,
-        fixture=t.fixture,
-        detector=name,
-        state=state,
-        zeta=np.array(core.zeta(name), dtype=float),
-        zeta_t_s=np.array(core.zeta_times_ns(name), dtype=float) * 1e-9,
-        wall_ns=wall_ns,
-    )
-
-
 def _tick(seq: int = 1500, mp_id: int = 3) -> Tick:
     return Tick(
         seq=seq, stamp_ns=seq * 1_000_000, f_c_raw=1.5, f_push=4.0, phase=Phase.CONTACT, mp_id=mp_id,
@@ -379,11 +357,12 @@ def run_event_build(quick: bool) -> dict[str, Any]:
     core = _core_after_contact(t)
     d = DETECTORS.index(SKILL_DETECTOR)
     same = encode(contact_event_of(core, t, d, 1, 1, 0)) == encode(
-        contact_event_from_arrays(core, t, d, 1, 1, 0)
+        contact_event_of(core, t, d, 1, 1, 0, build=ContactEvent.from_arrays)
     )
     number, repeats = _plan(quick, 5_000, 25)
     ctor = _batched_us(lambda: contact_event_of(core, t, d, 1, 1, 0), number, repeats)
-    fast = _batched_us(lambda: contact_event_from_arrays(core, t, d, 1, 1, 0), number, repeats)
+    from_arrays = ContactEvent.from_arrays
+    fast = _batched_us(lambda: contact_event_of(core, t, d, 1, 1, 0, build=from_arrays), number, repeats)
     return {
         "variants": {"constructor": ctor, "from_arrays": fast},
         "default": "constructor",

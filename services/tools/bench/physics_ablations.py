@@ -36,23 +36,14 @@ from common.primitives import SkillParams
 from services.tools.bench.measurements import Measurement
 from sim.clips import REAR_WALL_THICKNESS_M, ClipSpec
 from sim.physics import Cell
-from sim.scene import CableSetup, Fixture, Scene
-from sim.trials import PHASES, TrialRecord, TrialSpec
+from sim.scene import Scene
+from sim.trials import CATALOGUE_BOARD, CATALOGUE_FIXTURES, PHASES, TrialRecord, TrialSpec
 
 __all__ = ["MEASUREMENTS"]
 
-# The physics tests' catalogue board (tests/physics/test_clip_outcomes.py): one clip a fixture.
-CLIP_FIXTURES = {"C1": "Q1", "C2": "Q2", "C3": "Q3", "U1": "Q4"}
-BOARD = Scene(
-    name="catalogue",
-    fixtures=(
-        Fixture("Q1", "C1", (0.52, 0.18)),
-        Fixture("Q2", "C2", (0.58, 0.06)),
-        Fixture("Q3", "C3", (0.52, -0.06)),
-        Fixture("Q4", "U1", (0.58, -0.18)),
-    ),
-    cable=CableSetup(length_m=0.12, segments=12, span_m=0.12, start_fixture="Q1"),
-)
+# The physics tests' board, one clip a fixture (tests/physics/test_clip_outcomes.py).
+CLIP_FIXTURES = CATALOGUE_FIXTURES
+BOARD = CATALOGUE_BOARD
 SEED = 7  # the physics tests' trial seed
 THIN_PLATE_M = 0.004  # the rear wall the ablation puts back
 LIFT_M = 0.02  # the hands' rise after the insertion in the roof trials
