@@ -20,7 +20,6 @@ JSON line when done.
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import resource
 import signal
@@ -42,7 +41,7 @@ from common.wire.vocabulary import Role
 from services.launch.processes import Child, free_port, python_module, spawn
 from services.supervisor.config import DEFAULT_CONFIG
 from services.supervisor.link import Link
-from services.tools.bench.measurements import Measurement
+from services.tools.bench.measurements import Measurement, figures_of, print_figures
 
 CELL = "benchbus"
 MODULE = "services.tools.bench.choices_bus"
@@ -58,13 +57,10 @@ def _cpu_s() -> float:
 
 
 def _result(child: Child, timeout_s: float) -> dict[str, Any]:
-    """The JSON line a subscriber child printed last; it must have exited within ``timeout_s``."""
+    """The figures a subscriber child gave; it must have exited within ``timeout_s``."""
     child.popen.wait(timeout_s)
     child.stop()  # joins its output pump
-    for line in reversed(child.lines):
-        if line.startswith("{"):
-            return cast(dict[str, Any], json.loads(line))
-    raise RuntimeError(f"{child.name} printed no result (exit {child.returncode}): {child.lines[-5:]}")
+    return figures_of(child.lines, child.name)
 
 
 def _wait_ready(children: list[Child], timeout_s: float) -> None:
@@ -166,7 +162,7 @@ def take(bus: Bus, keys: Keys, mode: str, warmup_s: float, seconds: float) -> di
 
 def _cmd_take(args: argparse.Namespace) -> None:
     with ZenohBus(BusConfig.from_args(args)) as bus:
-        print(json.dumps(take(bus, Keys(args.cell), args.take, args.warmup_s, args.seconds)), flush=True)
+        print_figures(take(bus, Keys(args.cell), args.take, args.warmup_s, args.seconds))
 
 
 def subscriber_decode(quick: bool) -> dict[str, Any]:
@@ -314,7 +310,7 @@ def _cmd_arrivals(args: argparse.Namespace) -> None:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with ZenohBus(BusConfig.from_args(args)) as bus:
-        print(json.dumps(arrivals(bus, Keys(args.cell), stop, args.seconds)), flush=True)
+        print_figures(arrivals(bus, Keys(args.cell), stop, args.seconds))
 
 
 def _sim_run(express: bool, seconds: float) -> dict[str, Any]:

@@ -16,12 +16,11 @@ seconds, alternating, and gives each figure once per run, in run order.
 
 Run as a module it is one of those processes: ``sim [--senders-alone] -- <clipfix-sim
 arguments>`` or ``reader --connect ENDPOINT``, each printing its figures as one
-``RESULT_TAG`` line of JSON.
+line (:func:`services.tools.bench.measurements.print_figures`).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import sys
@@ -38,7 +37,7 @@ from common.wire.keys import Keys
 from common.wire.messages import Indicators
 from common.wire.vocabulary import Role
 from services.launch.processes import Child, free_port, keep_cpu_for_the_sim, python_module, spawn
-from services.tools.bench.measurements import Measurement
+from services.tools.bench.measurements import Measurement, figures_of, print_figures
 
 CELL = "benchloop"
 FULL_S = 8.0
@@ -46,7 +45,6 @@ FULL_RUNS = 2
 QUICK_S = 1.0
 # The SCHED_FIFO priority the alternative asks for: the one timing.RT_PRIORITY's comment names.
 FIFO_PRIORITY = 20
-RESULT_TAG = "LOOP-RESULT "
 READY_TIMEOUT_S = 60.0
 # The reader's name on the bus; it reads what the live view reads.
 READER = (Role.VIEW, "bench-reader")
@@ -85,15 +83,6 @@ def _involuntary_switches(tid: int) -> int:
             if line.startswith("nonvoluntary_ctxt_switches:"):
                 return int(line.split()[1])
     raise RuntimeError(f"no nonvoluntary_ctxt_switches in /proc/self/task/{tid}/status")
-
-
-def _result_line(lines: list[str], who: str) -> dict[str, Any]:
-    for line in reversed(lines):
-        if line.startswith(RESULT_TAG):
-            result: dict[str, Any] = json.loads(line[len(RESULT_TAG) :])
-            return result
-    tail = "\n".join(lines[-20:])
-    raise RuntimeError(f"the {who} process gave no figures; its last output:\n{tail}")
 
 
 # ------------------------------------------------------------ the processes
@@ -140,7 +129,7 @@ def sim_main(argv: list[str], *, senders_alone: bool) -> int:
 
     sim_server.SimServer = MeasuredServer  # type: ignore[misc]  # serve() looks it up when it runs
     rc = sim_server.main(argv)
-    print(RESULT_TAG + json.dumps(figures), flush=True)
+    print_figures(figures)
     return rc
 
 
@@ -180,7 +169,7 @@ def reader_main(endpoint: str, max_s: float) -> int:
             state_to_indicators_p99_ms=round(float(np.percentile(a, 99)), 4),
             state_to_indicators_max_ms=round(float(a.max()), 3),
         )
-    print(RESULT_TAG + json.dumps(figures), flush=True)
+    print_figures(figures)
     return 0
 
 
@@ -220,9 +209,9 @@ def run_loop(setup: LoopSetup, seconds: float) -> dict[str, Any]:
         sim.popen.wait(READY_TIMEOUT_S + seconds + 30.0)
         if sim.stop() != 0:
             raise RuntimeError("the sim failed:\n" + "\n".join(sim.lines[-20:]))
-        figures = _result_line(sim.lines, "sim")
+        figures = figures_of(sim.lines, "sim")
         children[1].stop()
-        figures.update(_result_line(children[1].lines, "reader"))
+        figures.update(figures_of(children[1].lines, "reader"))
     finally:
         for child in reversed(children):
             child.stop()

@@ -9,11 +9,15 @@ number it quotes.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["Measurement", "run_measurements"]
+__all__ = ["RESULT_TAG", "Measurement", "figures_of", "print_figures", "run_measurements"]
+
+# The prefix of the one line of JSON in which a measurement's child process gives its figures.
+RESULT_TAG = "MEASUREMENT-RESULT "
 
 
 @dataclass(frozen=True)
@@ -52,3 +56,18 @@ def run_measurements(
             for m in chosen
         },
     }
+
+
+def print_figures(figures: dict[str, Any]) -> None:
+    """In a measurement's child process: give its figures to the parent, one tagged line of JSON."""
+    print(RESULT_TAG + json.dumps(figures), flush=True)
+
+
+def figures_of(lines: Sequence[str], who: str) -> dict[str, Any]:
+    """The figures a child process gave (its last :func:`print_figures` line), or ``RuntimeError``."""
+    for line in reversed(lines):
+        if line.startswith(RESULT_TAG):
+            figures: dict[str, Any] = json.loads(line[len(RESULT_TAG) :])
+            return figures
+    tail = "\n".join(lines[-20:])
+    raise RuntimeError(f"the {who} process gave no figures; its last output:\n{tail}")
